@@ -1,0 +1,142 @@
+"""TrafficBatch: N independent simulations in struct-of-arrays form, stepped by the kernels.
+
+Both Gymnasium envs are thin shells around this class: the single env is a batch of one on the
+serial kernel, the vector env a batch of N on the parallel one. Same kernel, same stream per
+env, hence the same trajectories for the same seeds.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from ..config import KMH, ScenarioConfig
+from . import kernels
+from .layout import (
+    ADVERSARY,
+    DESIRED_SPEED,
+    EGO_TARGET_LANE,
+    IS_TERMINAL,
+    LENGTH,
+    MOTORCYCLE,
+    N_COUNTERS,
+    N_FIELDS,
+    N_OUT,
+    OUT_OUTCOME,
+    OUT_REWARD,
+    PRESENT,
+    SPEED,
+    TIMEOUT,
+    VEHICLE_DTYPE,
+    WIDTH,
+    X_TARGET,
+    X,
+    Y,
+    params_from_config,
+)
+from .scene import Scene
+
+
+@dataclass
+class StepResult:
+    """Outputs of one batched step (or reset). Every array is fresh: nothing aliases the state."""
+
+    obs: np.ndarray  # float32 (n, grid_lanes, rows)
+    out: np.ndarray  # float64 (n, N_OUT): reward, outcome code and ego read-outs (layout.OUT_*)
+    vehicles: np.ndarray | None  # VEHICLE_DTYPE (n, n_others), or None when not asked for
+
+    @property
+    def reward(self) -> np.ndarray:
+        return self.out[:, OUT_REWARD]
+
+    @property
+    def outcome(self) -> np.ndarray:
+        return self.out[:, OUT_OUTCOME].astype(np.int8)
+
+    @property
+    def terminated(self) -> np.ndarray:
+        return _TERMINAL[self.outcome]
+
+    @property
+    def truncated(self) -> np.ndarray:
+        return self.outcome == TIMEOUT
+
+
+_TERMINAL = np.array(IS_TERMINAL)
+
+
+class TrafficBatch:
+    """State and kernels of ``n_envs`` adversary lane-change simulations."""
+
+    def __init__(self, config: ScenarioConfig, n_envs: int, *, parallel: bool, vehicle_list: bool):
+        if not isinstance(n_envs, (int, np.integer)) or n_envs < 1:
+            raise ValueError(f"n_envs must be a positive integer, got {n_envs!r}")
+        self.config = config
+        self.n_envs = int(n_envs)
+        self.params = params_from_config(config)
+        # Field-major (n_envs, N_FIELDS, 1 + n_others): one field of all vehicles is contiguous,
+        # which keeps the all-pairs loops of the kernel branch-free and vectorisable.
+        self.vehicles = np.zeros((n_envs, N_FIELDS, 1 + config.n_others))
+        self.counters = np.zeros((n_envs, N_COUNTERS), dtype=np.int64)
+        self.streams = np.zeros(n_envs, dtype=np.uint64)
+        # Vehicle slots sorted by Y, kept from step to step so the leader search stays cheap.
+        self.order = np.tile(np.arange(1 + config.n_others, dtype=np.int64), (n_envs, 1))
+        self.vehicle_list = vehicle_list
+        self._step_kernel = kernels.step_parallel if parallel else kernels.step_serial
+        self._no_list = np.zeros((0, config.n_others), dtype=VEHICLE_DTYPE)
+
+    def reset(self, mask: np.ndarray | None = None) -> StepResult:
+        """Start new episodes in the envs selected by ``mask`` (all by default)."""
+        mask = np.ones(self.n_envs, dtype=np.bool_) if mask is None else np.asarray(mask, dtype=np.bool_)
+        kernels.reset_masked(self.vehicles, self.counters, self.streams, self.order, mask, self.params)
+        return self.observe()
+
+    def observe(self) -> StepResult:
+        """Outputs for the current state, as at the start of an episode."""
+        res = self._outputs()
+        kernels.observe_all(self.vehicles, self.counters, self.params, res.obs, res.out,
+                            self._no_list if res.vehicles is None else res.vehicles)
+        return res
+
+    def step(self, actions: np.ndarray) -> StepResult:
+        """One step of every env (int64 actions); an env whose episode ended last step resets."""
+        res = self._outputs()
+        self._step_kernel(self.vehicles, self.counters, self.streams, self.order, actions, self.params,
+                          res.obs, res.out, self._no_list if res.vehicles is None else res.vehicles)
+        return res
+
+    def _outputs(self) -> StepResult:
+        n = self.n_envs
+        return StepResult(
+            np.empty((n, *self.config.grid_shape), dtype=np.float32),
+            np.empty((n, N_OUT)),
+            np.empty((n, self.config.n_others), VEHICLE_DTYPE) if self.vehicle_list else None,
+        )
+
+    # ---- hand-built scenes -------------------------------------------------------------
+    def load_scene(self, e: int, scene: Scene) -> None:
+        """Replace env e's traffic by ``scene``; slots the scene does not fill are absent."""
+        cfg = self.config
+        scene.validate(cfg)
+        kernels.reset_masked(self.vehicles, self.counters, self.streams, self.order,
+                             np.arange(self.n_envs) == e, self.params)
+        v = self.vehicles[e]
+        v[:, 1:] = 0.0
+        v[X, 0] = v[X_TARGET, 0] = (scene.ego_lane + 0.5) * cfg.lane_width_m
+        v[SPEED, 0] = v[DESIRED_SPEED, 0] = scene.ego_speed_kmh * KMH
+        self.counters[e, EGO_TARGET_LANE] = scene.ego_lane
+        for slot, other in enumerate(scene.others, start=1):
+            moto = other.kind == "motorcycle"
+            v[X, slot] = other.lateral_m(cfg)
+            v[X_TARGET, slot] = v[X, slot] if other.target_lane is None else \
+                v[X, slot] + (other.target_lane - other.lane) * cfg.lane_width_m
+            v[Y, slot] = other.dy_m
+            v[SPEED, slot] = other.speed_kmh * KMH
+            desired = other.speed_kmh if other.desired_speed_kmh is None else other.desired_speed_kmh
+            v[DESIRED_SPEED, slot] = desired * KMH
+            v[LENGTH, slot] = cfg.motorcycle_length_m if moto else cfg.car_length_m
+            v[WIDTH, slot] = cfg.motorcycle_width_m if moto else cfg.car_width_m
+            v[ADVERSARY, slot] = float(other.adversary)
+            v[MOTORCYCLE, slot] = float(moto)
+            v[PRESENT, slot] = 1.0

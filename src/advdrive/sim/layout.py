@@ -1,0 +1,110 @@
+"""Array layouts shared by the numba kernels and the Python side.
+
+The simulator state is a struct of arrays with a leading ``n_envs`` axis (gymnax-style, but in
+NumPy so numba can compile the step). Vehicle slot 0 of every env is the ego; slots 1.. are the
+other vehicles. Positions are ego-centric longitudinally (the ego sits at ``Y = 0``) and
+road-fixed laterally (``X`` in metres from the left road edge).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from ..config import KMH, ScenarioConfig
+
+# ---- vehicle table: float64 (n_envs, N_FIELDS, 1 + n_others), field-major --------------------
+X = 0  # lateral centre, m from the left road edge
+Y = 1  # longitudinal centre relative to the ego, m (+ ahead)
+SPEED = 2  # m/s
+DESIRED_SPEED = 3  # m/s, the IDM target of other vehicles
+LENGTH = 4  # m
+WIDTH = 5  # m
+X_TARGET = 6  # lateral centre the vehicle is moving to; == X when not changing lane
+ADVERSARY = 7  # 1.0 or 0.0
+MOTORCYCLE = 8  # 1.0 or 0.0
+PRESENT = 9  # 1.0 or 0.0; absent slots (hand-built scenes) take no part in anything
+ACCEL = 10  # m/s^2 of the last step (IDM for others)
+N_FIELDS = 11
+EGO = 0
+
+# ---- per-env counters: int64 (n_envs, N_COUNTERS) -------------------------------------------
+STEPS = 0  # steps taken in the current episode
+PENDING_RESET = 1  # 1 after a terminal step: the next step resets (Gymnasium NEXT_STEP autoreset)
+EGO_TARGET_LANE = 2  # lane the ego is heading to (== its lane when not switching)
+N_COUNTERS = 3
+
+# ---- per-env step outputs: float64 (n_envs, N_OUT), one array so the kernel call stays cheap ---
+OUT_REWARD = 0
+OUT_OUTCOME = 1  # outcome code below
+OUT_SPEED_KMH = 2  # ego
+OUT_LANE = 3  # ego's lane (of its centre)
+OUT_TARGET_LANE = 4  # lane the ego is heading to
+OUT_SWITCHING = 5  # 1.0 while the ego's lane change runs
+OUT_STEP = 6  # steps taken in the episode
+N_OUT = 7
+
+# ---- outcomes (int8 codes) ------------------------------------------------------------------
+NONE, SUCCESS, COLLISION, SAFETY, TIMEOUT = 0, 1, 2, 3, 4
+OUTCOME_NAMES = (None, "success", "collision", "safety", "timeout")
+IS_TERMINAL = (False, True, True, True, False)  # by code; TIMEOUT truncates
+
+# ---- actions ---------------------------------------------------------------------------------
+ACCELERATE, NO_ACTION, DECELERATE, SWITCH_RIGHT = 0, 1, 2, 3
+ACTION_NAMES = ("accelerate", "no action", "decelerate", "switch right")
+N_ACTIONS = 4
+
+# ---- parameter vector: float64, filled from ScenarioConfig by params_from_config -------------
+PARAM_NAMES = (
+    "n_lanes", "corridors_per_lane", "lane_width_m", "window_half_m", "n_adversaries",
+    "adversary_lane_change_prob", "spawn_speed_min_mps", "spawn_speed_max_mps",
+    "motorcycle_fraction", "car_length_m", "car_width_m", "motorcycle_length_m",
+    "motorcycle_width_m", "lateral_step_m", "spawn_gap_m", "start_clearance_m",
+    "idm_accel_mps2", "idm_comfort_decel_mps2", "idm_time_headway_s", "idm_min_gap_m",
+    "max_brake_mps2", "others_yield_to_ego", "dt_s", "accel_mps2", "decel_mps2",
+    "speed_limit_mps", "ego_start_speed_mps", "ego_start_lane", "safety_distance_m",
+    "end_on_safety_breaking", "success_reward", "collision_reward", "safety_reward",
+    "timeout_reward", "step_reward", "max_steps", "grid_lanes", "grid_behind_m", "grid_ahead_m",
+    "show_ego_in_grid", "road_edge_value",
+)
+(
+    P_N_LANES, P_CORRIDORS, P_LANE_W, P_WINDOW_HALF, P_N_ADV,
+    P_ADV_PROB, P_SPAWN_VMIN, P_SPAWN_VMAX,
+    P_MOTO_FRAC, P_CAR_L, P_CAR_W, P_MOTO_L,
+    P_MOTO_W, P_LAT_STEP, P_SPAWN_GAP, P_START_CLEAR,
+    P_IDM_A, P_IDM_B, P_IDM_T, P_IDM_S0,
+    P_MAX_BRAKE, P_YIELD_EGO, P_DT, P_ACCEL, P_DECEL,
+    P_VMAX, P_EGO_V0, P_EGO_LANE0, P_SAFETY_M,
+    P_END_ON_SAFETY, P_R_SUCCESS, P_R_COLLISION, P_R_SAFETY,
+    P_R_TIMEOUT, P_R_STEP, P_MAX_STEPS, P_GRID_LANES, P_GRID_BEHIND, P_GRID_AHEAD,
+    P_SHOW_EGO, P_EDGE_VALUE,
+) = range(len(PARAM_NAMES))
+
+
+def params_from_config(cfg: ScenarioConfig) -> np.ndarray:
+    """The float64 parameter vector the kernels read, in SI units."""
+    derived = {
+        "spawn_speed_min_mps": cfg.spawn_speed_min_kmh * KMH,
+        "spawn_speed_max_mps": cfg.spawn_speed_max_kmh * KMH,
+        "lateral_step_m": cfg.lateral_speed_mps * cfg.dt_s,
+        "speed_limit_mps": cfg.speed_limit_kmh * KMH,
+        "ego_start_speed_mps": cfg.ego_start_speed_kmh * KMH,
+    }
+    return np.array([float(derived[n] if n in derived else getattr(cfg, n)) for n in PARAM_NAMES])
+
+
+# ---- the ego-centric vehicle list that planners read ------------------------------------------
+VEHICLE_DTYPE = np.dtype([
+    ("present", np.bool_),  # False for empty slots of a hand-built scene
+    ("dy_m", np.float64),  # centre-to-centre, + ahead of the ego
+    ("dx_m", np.float64),  # centre-to-centre, + right of the ego
+    ("gap_m", np.float64),  # bumper-to-bumper longitudinal gap (negative when alongside)
+    ("lane", np.int8),  # lane of the centre, 0 = leftmost
+    ("corridor", np.int8),  # corridor of the centre, 0 = leftmost corridor of the road
+    ("speed_mps", np.float64),
+    ("speed_kmh", np.float64),
+    ("lateral_speed_mps", np.float64),  # + moving right; observable motion, not intent
+    ("length_m", np.float64),
+    ("width_m", np.float64),
+    ("adversary", np.bool_),
+    ("motorcycle", np.bool_),
+])
