@@ -10,12 +10,17 @@ from .sim import PlacedVehicle, Scene
 
 __version__ = "0.1.0"
 ENV_ID = "advdrive/AdversaryLaneChange-v0"
+# The same task with the grid flattened to (500,): the paper's DQN input, and the shape that
+# Stable-Baselines3's MLP policies (and its env checker) expect.
+FLAT_ENV_ID = "advdrive/AdversaryLaneChangeFlat-v0"
 
-if ENV_ID not in gym.registry:
-    gym.register(
-        id=ENV_ID,
-        entry_point="advdrive.env:AdversaryLaneChangeEnv",
-        vector_entry_point="advdrive.vector:AdversaryLaneChangeVectorEnv",
-    )
+for _id, _kwargs in ((ENV_ID, {}), (FLAT_ENV_ID, {"observation": "flat"})):
+    if _id not in gym.registry:
+        gym.register(
+            id=_id,
+            entry_point="advdrive.env:AdversaryLaneChangeEnv",
+            vector_entry_point="advdrive.vector:AdversaryLaneChangeVectorEnv",
+            kwargs=_kwargs,
+        )
 
-__all__ = ["ENV_ID", "PlacedVehicle", "ScenarioConfig", "Scene", "__version__"]
+__all__ = ["ENV_ID", "FLAT_ENV_ID", "PlacedVehicle", "ScenarioConfig", "Scene", "__version__"]

@@ -46,9 +46,13 @@ class ScenarioConfig:
     car_width_m: float = _spec(2.0, 0.3, 4.0, "car footprint width")
     motorcycle_length_m: float = _spec(1.5, 0.5, 5.0, "motorcycle footprint length")
     motorcycle_width_m: float = _spec(0.6, 0.2, 2.0, "motorcycle footprint width")
-    lateral_speed_mps: float = _spec(22.5, 0.5, 100.0, "lateral speed of every lane change (3.6 m in 10 steps)", lo_open=True)
+    lateral_speed_mps: float = _spec(
+        22.5, 0.5, 100.0, "lateral speed of every lane change (3.6 m in 10 steps)", lo_open=True,
+    )
     spawn_gap_m: float = _spec(2.0, 0.0, 50.0, "least bumper gap to anyone when a vehicle (re)spawns")
-    start_clearance_m: float = _spec(15.0, 0.0, 90.0, "at reset, no other vehicle this close ahead of or behind the ego in its lane")
+    start_clearance_m: float = _spec(
+        15.0, 0.0, 90.0, "at reset, no other vehicle this close ahead of or behind the ego in its lane",
+    )
 
     # Other vehicles' longitudinal behaviour: the Intelligent Driver Model (Treiber et al., 2000)
     idm_accel_mps2: float = _spec(1.5, 0.1, 10.0, "IDM maximum acceleration a")
@@ -56,7 +60,9 @@ class ScenarioConfig:
     idm_time_headway_s: float = _spec(1.0, 0.0, 5.0, "IDM desired time headway T")
     idm_min_gap_m: float = _spec(2.0, 0.0, 20.0, "IDM jam distance s0")
     max_brake_mps2: float = _spec(8.0, 0.5, 15.0, "hardest braking of other vehicles (IDM output is clipped)")
-    others_yield_to_ego: bool = field(default=True, metadata={"doc": "other vehicles follow the ego as they follow anyone ahead"})
+    others_yield_to_ego: bool = field(
+        default=True, metadata={"doc": "other vehicles follow the ego as they follow anyone ahead"},
+    )
 
     # Ego
     dt_s: float = _spec(0.016, 0.001, 0.5, "simulation step (paper: 16 ms)")
@@ -68,7 +74,9 @@ class ScenarioConfig:
 
     # Events and reward
     safety_distance_m: float = _spec(2.0, 0.0, 20.0, "safety zone in front of and behind the ego")
-    end_on_safety_breaking: bool = field(default=True, metadata={"doc": "a safety-breaking event ends the episode (paper)"})
+    end_on_safety_breaking: bool = field(
+        default=True, metadata={"doc": "a safety-breaking event ends the episode (paper)"},
+    )
     success_reward: float = _spec(10.0, -1e6, 1e6, "reaching the rightmost lane")
     collision_reward: float = _spec(-10.0, -1e6, 1e6, "footprints overlap")
     safety_reward: float = _spec(-1.0, -1e6, 1e6, "a vehicle inside the safety zone")

@@ -10,11 +10,19 @@ from gymnasium import spaces
 
 from .config import ScenarioConfig
 from .sim import OUTCOME_NAMES, Scene, TrafficBatch
-from .sim.layout import IS_TERMINAL, N_ACTIONS, TIMEOUT
+from .sim.layout import IS_TERMINAL, N_ACTIONS, TIMEOUT, vehicle_columns
 from .sim.rng import draw_stream_seed
 
 RENDER_MODES = ("human", "rgb_array")
 RESET_OPTIONS = ("scene",)
+OBSERVATIONS = ("grid", "flat")  # flat: the grid as a (500,) vector, the DQN's input and SB3's preferred shape
+
+
+def observation_space(config: ScenarioConfig, observation: str) -> spaces.Box:
+    if observation not in OBSERVATIONS:
+        raise ValueError(f"observation must be one of {OBSERVATIONS}, got {observation!r}")
+    shape = config.grid_shape if observation == "grid" else (config.grid_shape[0] * config.grid_shape[1],)
+    return spaces.Box(0.0, 1.0, shape, np.float32)
 
 
 class AdversaryLaneChangeEnv(gym.Env):
@@ -41,26 +49,35 @@ class AdversaryLaneChangeEnv(gym.Env):
 
     **info** ``outcome`` (None, or "success", "collision", "safety", "timeout" on the last step),
     ``speed_kmh``, ``lane`` (of the ego's centre), ``target_lane``, ``switching``, ``step``, and
-    ``vehicles``: the ego-centric list of the other vehicles as a NumPy structured array of
-    ``advdrive.sim.VEHICLE_DTYPE``, one row per vehicle slot (``present`` is False for slots a
-    hand-built scene leaves empty); pass ``vehicle_list=False`` to skip it when training.
+    ``vehicles``: the ego-centric list of the other vehicles, as a dict of equal-length arrays,
+    one entry per vehicle slot, with the fields of ``advdrive.sim.VEHICLE_DTYPE`` (``dy_m``,
+    ``dx_m``, ``gap_m``, ``lane``, ``corridor``, ``speed_kmh``, ``length_m``, ``width_m``,
+    ``adversary``...; ``present`` is False for slots a hand-built scene leaves empty). Pass
+    ``vehicle_list=False`` to skip it when nobody reads it (training without planners).
+
+    ``observation="flat"`` gives the same grid as a ``(500,)`` vector (the id
+    ``advdrive/AdversaryLaneChangeFlat-v0``), the shape Stable-Baselines3's MLP policies expect.
 
     **reset options** ``{"scene": advdrive.sim.Scene(...)}`` starts from a hand-built scene.
     """
+
+    metadata = {"render_modes": list(RENDER_MODES), "render_fps": 60}
 
     def __init__(
         self,
         config: ScenarioConfig | dict[str, Any] | None = None,
         render_mode: str | None = None,
         vehicle_list: bool = True,
+        observation: str = "grid",
     ):
         self.config = ScenarioConfig.coerce(config)
-        # Per instance, not the class: instances never share mutable metadata.
+        # A per-instance copy: instances never share mutable metadata (the class attribute is
+        # only there for gym.make's render-mode check).
         self.metadata = {"render_modes": list(RENDER_MODES), "render_fps": 60}
         if render_mode is not None and render_mode not in RENDER_MODES:
             raise ValueError(f"render_mode must be one of {RENDER_MODES} or None, got {render_mode!r}")
         self.render_mode = render_mode
-        self.observation_space = spaces.Box(0.0, 1.0, self.config.grid_shape, np.float32)
+        self.observation_space = observation_space(self.config, observation)
         self.action_space = spaces.Discrete(N_ACTIONS)
         self.sim = TrafficBatch(self.config, 1, parallel=False, vehicle_list=bool(vehicle_list))
         self._actions = np.zeros(1, dtype=np.int64)
@@ -85,7 +102,7 @@ class AdversaryLaneChangeEnv(gym.Env):
         _, info = self._info(res)
         if self.render_mode == "human":
             self.render()
-        return res.obs[0], info
+        return res.obs[0].reshape(self.observation_space.shape), info
 
     def step(self, action):
         self._actions[0] = _check_action(action)
@@ -97,7 +114,7 @@ class AdversaryLaneChangeEnv(gym.Env):
             self._episode_over, self._last_outcome = True, info["outcome"]
         if self.render_mode == "human":
             self.render()
-        return res.obs[0], reward, IS_TERMINAL[code], code == TIMEOUT, info
+        return res.obs[0].reshape(self.observation_space.shape), reward, IS_TERMINAL[code], code == TIMEOUT, info
 
     def render(self):
         if self.render_mode is None:
@@ -128,7 +145,7 @@ class AdversaryLaneChangeEnv(gym.Env):
             "step": int(step),
         }
         if res.vehicles is not None:
-            info["vehicles"] = res.vehicles[0]
+            info["vehicles"] = vehicle_columns(res.vehicles[0])
         return (reward, code), info
 
 

@@ -16,9 +16,9 @@ from gymnasium.vector import AutoresetMode, VectorEnv
 from gymnasium.vector.utils import batch_space
 
 from .config import ScenarioConfig
-from .env import RENDER_MODES, _scene_option
+from .env import RENDER_MODES, _scene_option, observation_space
 from .sim import OUTCOME_NAMES, TrafficBatch
-from .sim.layout import N_ACTIONS, OUT_LANE, OUT_SPEED_KMH, OUT_STEP, OUT_SWITCHING, OUT_TARGET_LANE
+from .sim.layout import N_ACTIONS, OUT_LANE, OUT_SPEED_KMH, OUT_STEP, OUT_SWITCHING, OUT_TARGET_LANE, vehicle_columns
 from .sim.rng import draw_stream_seed
 
 _OUTCOMES = np.array(OUTCOME_NAMES, dtype=object)
@@ -31,8 +31,8 @@ class AdversaryLaneChangeVectorEnv(VectorEnv):
     Autoreset is Gymnasium's ``NEXT_STEP`` mode: the step after an env's episode ends resets it,
     ignoring its action, with reward 0. ``infos`` hold arrays with ``_key`` masks: ``outcome``
     (object array, set where an episode ended), ``speed_kmh``, ``lane``, ``target_lane``,
-    ``switching``, ``step`` and ``vehicles`` (``(num_envs, n_others)`` of ``VEHICLE_DTYPE``;
-    rows with ``present == False`` are empty slots of a hand-built scene).
+    ``switching``, ``step`` and ``vehicles`` (a dict of ``(num_envs, n_others)`` arrays, the
+    fields of ``VEHICLE_DTYPE``; ``present == False`` marks empty slots of a hand-built scene).
 
     ``parallel`` (default: when ``num_envs >= 8``) spreads envs over numba's threads.
     """
@@ -44,11 +44,12 @@ class AdversaryLaneChangeVectorEnv(VectorEnv):
         render_mode: str | None = None,
         vehicle_list: bool = True,
         parallel: bool | None = None,
+        observation: str = "grid",
         **kwargs: Any,
     ):
         if kwargs:
             raise ValueError(f"unknown argument(s) {sorted(kwargs)}; allowed: config, render_mode, "
-                             "vehicle_list, parallel")
+                             "vehicle_list, parallel, observation")
         if render_mode is not None and render_mode not in RENDER_MODES:
             raise ValueError(f"render_mode must be one of {RENDER_MODES} or None, got {render_mode!r}")
         self.config = ScenarioConfig.coerce(config)
@@ -58,7 +59,7 @@ class AdversaryLaneChangeVectorEnv(VectorEnv):
         self.metadata = {"render_modes": list(RENDER_MODES), "render_fps": 60,
                          "autoreset_mode": AutoresetMode.NEXT_STEP}
         self.render_mode = render_mode
-        self.single_observation_space = spaces.Box(0.0, 1.0, self.config.grid_shape, np.float32)
+        self.single_observation_space = observation_space(self.config, observation)
         self.single_action_space = spaces.Discrete(N_ACTIONS)
         self.observation_space = batch_space(self.single_observation_space, self.num_envs)
         self.action_space = batch_space(self.single_action_space, self.num_envs)
@@ -81,13 +82,14 @@ class AdversaryLaneChangeVectorEnv(VectorEnv):
             for i in range(self.num_envs):
                 self.sim.load_scene(i, scene)
             res = self.sim.observe()
-        return res.obs, self._infos(res)
+        return res.obs.reshape(self.observation_space.shape), self._infos(res)
 
     def step(self, actions):
         acts = self._check_actions(actions)
         res = self.sim.step(acts)
         self._last_actions = acts
-        return res.obs, res.reward, res.terminated, res.truncated, self._infos(res)
+        obs = res.obs.reshape(self.observation_space.shape)
+        return obs, res.reward, res.terminated, res.truncated, self._infos(res)
 
     def render(self):
         if self.render_mode is None:
@@ -141,5 +143,5 @@ class AdversaryLaneChangeVectorEnv(VectorEnv):
             "step": out[:, OUT_STEP].astype(np.int64), "_step": all_set,
         }
         if res.vehicles is not None:
-            infos["vehicles"], infos["_vehicles"] = res.vehicles, all_set
+            infos["vehicles"], infos["_vehicles"] = vehicle_columns(res.vehicles), all_set
         return infos

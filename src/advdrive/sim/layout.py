@@ -93,6 +93,8 @@ def params_from_config(cfg: ScenarioConfig) -> np.ndarray:
 
 
 # ---- the ego-centric vehicle list that planners read ------------------------------------------
+# The kernel writes rows of this record type; envs hand it out as a dict of columns (views), the
+# form Gymnasium's info tools (vector stacking, env checker) compare and batch without trouble.
 VEHICLE_DTYPE = np.dtype([
     ("present", np.bool_),  # False for empty slots of a hand-built scene
     ("dy_m", np.float64),  # centre-to-centre, + ahead of the ego
@@ -108,3 +110,8 @@ VEHICLE_DTYPE = np.dtype([
     ("adversary", np.bool_),
     ("motorcycle", np.bool_),
 ])
+
+
+def vehicle_columns(records: np.ndarray) -> dict[str, np.ndarray]:
+    """The vehicle list as {field: array} views of a VEHICLE_DTYPE array (no copies)."""
+    return {name: records[name] for name in VEHICLE_DTYPE.names}
