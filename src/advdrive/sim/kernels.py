@@ -299,7 +299,7 @@ def _idm_accelerations(veh, order, e, p):
 @njit(cache=True, inline="always")
 def _move_lateral(veh, e, i, step):
     dx = veh[e, X_TARGET, i] - veh[e, X, i]
-    if abs(dx) <= step:
+    if abs(dx) <= step + 1e-9:  # the tolerance absorbs rounding, so a change takes exactly its steps
         veh[e, X, i] = veh[e, X_TARGET, i]
     else:
         veh[e, X, i] += step if dx > 0.0 else -step
