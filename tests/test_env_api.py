@@ -150,3 +150,8 @@ def test_gym_make_works_in_spawned_subprocesses():
         assert rewards.shape == (2,)
     finally:
         envs.close()
+
+
+def test_module_prefixed_id_imports_the_package():
+    env = gym.make("advdrive:advdrive/AdversaryLaneChange-v0")
+    assert env.reset(seed=0)[0].shape == (5, 100)

@@ -146,9 +146,14 @@ class TopDownViewer:
         self._draw_vehicle(canvas, vehicles, EGO)
         self._draw_panel(canvas, vehicles, counters, last_action)
         if not self.human:
-            return np.ascontiguousarray(pygame.surfarray.array3d(canvas).transpose(1, 0, 2))
+            return self._frame(canvas)
         self._show(canvas)
         return None
+
+    def _frame(self, canvas: pygame.Surface) -> np.ndarray:
+        """The canvas as a fresh (H, W, 3) uint8 array (row-major bytes: no transpose needed)."""
+        data = pygame.image.tobytes(canvas, "RGB")
+        return np.frombuffer(data, dtype=np.uint8).reshape(self.height_px, self.width_px, 3).copy()
 
     def close(self) -> None:
         """Close the window (human mode). Fonts stay initialised: other viewers may use them."""

@@ -356,7 +356,9 @@ def step_env(veh, cnt, rng, order, e, action, p):
     _sort_by_y(veh, order, e)
     _idm_accelerations(veh, order, e, p)
     for i in range(1, n):
-        veh[e, SPEED, i] = min(max(veh[e, SPEED, i] + veh[e, ACCEL, i] * dt, 0.0), p[P_VMAX])
+        v_old = veh[e, SPEED, i]
+        # never above the desired speed (unless a scene started it there), never below standstill
+        veh[e, SPEED, i] = min(max(v_old + veh[e, ACCEL, i] * dt, 0.0), max(v_old, veh[e, DESIRED_SPEED, i]))
     # 4. motion
     v_ego = veh[e, SPEED, 0]
     for i in range(n):

@@ -1,0 +1,174 @@
+"""Run test episodes on the batched env and compute outcome rates: the one place metrics live.
+
+Episodes are split over ``num_envs`` envs in fixed quotas (env i runs its own episodes, seeded
+``seed + i``) rather than "the first N to finish", which would over-count short episodes.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Callable
+from dataclasses import asdict, dataclass, field
+from typing import Any
+
+import gymnasium as gym
+import numpy as np
+from tqdm.auto import tqdm
+
+from . import ENV_ID
+from .config import ScenarioConfig
+from .sim.layout import ACCELERATE, NO_ACTION, OUTCOME_NAMES, SWITCH_RIGHT
+
+# A batch policy maps (observations (n, 5, 100), infos, rng) to actions (n,) in 0..3.
+Policy = Callable[[np.ndarray, dict, np.random.Generator], np.ndarray]
+OUTCOMES = tuple(name for name in OUTCOME_NAMES if name is not None)
+
+
+def random_policy(obs, infos, rng):
+    """Uniformly random primitive actions."""
+    return rng.integers(0, 4, size=len(obs))
+
+
+def no_action_policy(obs, infos, rng):
+    """Keep the start speed, never change lane (ends in a timeout unless something hits it)."""
+    return np.full(len(obs), NO_ACTION)
+
+
+def always_right_policy(obs, infos, rng):
+    """Switch right whenever not switching, with no look at the traffic; accelerate meanwhile."""
+    return np.where(infos["switching"], ACCELERATE, SWITCH_RIGHT)
+
+
+SCRIPTED_POLICIES: dict[str, Policy] = {
+    "random": random_policy,
+    "no-action": no_action_policy,
+    "always-right": always_right_policy,
+}
+
+
+@dataclass
+class Rate:
+    """A proportion with its 95% Wilson score interval."""
+
+    rate: float
+    low: float
+    high: float
+    count: int
+    n: int
+
+    @classmethod
+    def of(cls, count: int, n: int, z: float = 1.959963984540054) -> Rate:
+        if n == 0:
+            return cls(math.nan, math.nan, math.nan, 0, 0)
+        p = count / n
+        centre = (p + z * z / (2 * n)) / (1 + z * z / n)
+        half = z * math.sqrt(p * (1 - p) / n + z * z / (4 * n * n)) / (1 + z * z / n)
+        return cls(p, max(0.0, centre - half), min(1.0, centre + half), count, n)
+
+
+@dataclass
+class EvaluationResult:
+    policy: str
+    episodes: int
+    seed: int
+    num_envs: int
+    env_seeds: list[int]
+    rates: dict[str, Rate]
+    mean_speed_kmh: float  # mean over episodes of each episode's time-averaged ego speed
+    mean_speed_ci: tuple[float, float]
+    mean_length_steps: float
+    mean_return: float
+    config: dict[str, Any] = field(default_factory=dict)
+    per_episode: dict[str, list] = field(default_factory=dict)
+
+    def to_dict(self) -> dict[str, Any]:
+        return asdict(self)
+
+
+def run_episodes(
+    policy: Policy,
+    episodes: int,
+    *,
+    seed: int = 0,
+    num_envs: int = 64,
+    config: ScenarioConfig | None = None,
+    policy_name: str = "policy",
+    progress: bool = True,
+) -> EvaluationResult:
+    """Run ``episodes`` test episodes of ``policy`` and summarise them."""
+    if episodes < 1:
+        raise ValueError(f"episodes must be >= 1, got {episodes}")
+    config = config or ScenarioConfig()
+    num_envs = max(1, min(num_envs, episodes))
+    quota = np.full(num_envs, episodes // num_envs)
+    quota[: episodes % num_envs] += 1
+    env = gym.make_vec(ENV_ID, num_envs=num_envs, vectorization_mode="vector_entry_point",
+                       config=config, vehicle_list=False)
+    rng = np.random.default_rng(seed)
+    obs, infos = env.reset(seed=seed)
+    done_count = np.zeros(num_envs, dtype=np.int64)
+    speed_sum = np.zeros(num_envs)
+    ret = np.zeros(num_envs)
+    steps = np.zeros(num_envs, dtype=np.int64)
+    starting = np.zeros(num_envs, dtype=bool)  # this step is the autoreset of a finished episode
+    record: dict[str, list] = {"env": [], "outcome": [], "length": [], "mean_speed_kmh": [], "return": []}
+    bar = tqdm(total=episodes, desc=f"{policy_name}", unit="ep", disable=not progress)
+    while (done_count < quota).any():
+        obs, rewards, terminated, truncated, infos = env.step(policy(obs, infos, rng))
+        live = ~starting
+        speed_sum[live] += infos["speed_kmh"][live]
+        ret[live] += rewards[live]
+        steps[live] += 1
+        ended = (terminated | truncated) & (done_count < quota)
+        for i in np.nonzero(ended)[0]:
+            record["env"].append(int(i))
+            record["outcome"].append(str(infos["outcome"][i]))
+            record["length"].append(int(steps[i]))
+            record["mean_speed_kmh"].append(float(speed_sum[i] / steps[i]))
+            record["return"].append(float(ret[i]))
+            bar.update(1)
+        done_count += ended
+        starting = terminated | truncated
+        speed_sum[starting], ret[starting], steps[starting] = 0.0, 0.0, 0
+        if bar.n:
+            collided = record["outcome"].count("collision") / bar.n
+            bar.set_postfix(collision=f"{collided:.1%}", refresh=False)
+    bar.close()
+    env.close()
+    return summarise(record, policy_name, seed, num_envs, config)
+
+
+def summarise(record: dict[str, list], policy: str, seed: int, num_envs: int,
+              config: ScenarioConfig) -> EvaluationResult:
+    n = len(record["outcome"])
+    speeds = np.array(record["mean_speed_kmh"])
+    sem = speeds.std(ddof=1) / math.sqrt(n) if n > 1 else math.nan
+    mean_speed = float(speeds.mean())
+    return EvaluationResult(
+        policy=policy, episodes=n, seed=seed, num_envs=num_envs,
+        env_seeds=[seed + i for i in range(num_envs)],
+        rates={o: Rate.of(record["outcome"].count(o), n) for o in OUTCOMES},
+        mean_speed_kmh=mean_speed,
+        mean_speed_ci=(mean_speed - 1.96 * sem, mean_speed + 1.96 * sem),
+        mean_length_steps=float(np.mean(record["length"])),
+        mean_return=float(np.mean(record["return"])),
+        config=config.to_dict(),
+        per_episode=record,
+    )
+
+
+def format_table(results: list[EvaluationResult]) -> str:
+    """A Markdown table, one column per policy."""
+    def pct(r: Rate) -> str:
+        return f"{100 * r.rate:.1f}% [{100 * r.low:.1f}, {100 * r.high:.1f}]"
+
+    header = "| metric | " + " | ".join(r.policy for r in results) + " |"
+    lines = [header, "|" + "---|" * (len(results) + 1)]
+    for o in OUTCOMES:
+        lines.append(f"| {o} | " + " | ".join(pct(r.rates[o]) for r in results) + " |")
+    lines.append("| avg. speed km/h | " + " | ".join(
+        f"{r.mean_speed_kmh:.1f} [{r.mean_speed_ci[0]:.1f}, {r.mean_speed_ci[1]:.1f}]" for r in results) + " |")
+    lines.append("| mean length (steps) | " + " | ".join(f"{r.mean_length_steps:.0f}" for r in results) + " |")
+    lines.append("| mean return | " + " | ".join(f"{r.mean_return:.2f}" for r in results) + " |")
+    lines.append("| episodes | " + " | ".join(str(r.episodes) for r in results) + " |")
+    return "\n".join(lines)
