@@ -4,7 +4,7 @@ import math
 import pytest
 
 from advdrive.cli import main, parse_overrides
-from advdrive.evaluation import Rate, SCRIPTED_POLICIES, run_episodes
+from advdrive.evaluation import SCRIPTED_POLICIES, Rate, run_episodes
 
 
 def test_simulate_prints_rates_and_writes_json(tmp_path, capsys):

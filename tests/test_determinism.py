@@ -82,5 +82,5 @@ def test_parallel_and_serial_kernels_agree_and_repeat():
     a = _vector_rollout(16, 3, 300, parallel=True)
     b = _vector_rollout(16, 3, 300, parallel=False)
     c = _vector_rollout(16, 3, 300, parallel=True)
-    for x, y, z in zip(a, b, c):
+    for x, y, z in zip(a, b, c, strict=True):
         assert np.array_equal(x[0], y[0]) and np.array_equal(x[0], z[0])

@@ -2,6 +2,7 @@
 
 import numpy as np
 import pytest
+
 from scenes import PlacedVehicle, Scene, quiet_env, start
 
 ACCELERATE, NO_ACTION, DECELERATE, SWITCH_RIGHT = range(4)

@@ -1,5 +1,8 @@
 """The simulator step, compiled with numba: a pure function of (state, action, params, stream).
 
+Hot helpers are inlined at numba's IR level (``inline="always"``): numba does not inline calls
+between jitted functions itself, and the call overhead was a quarter of a step.
+
 One call steps every env of a batch; each env is independent, so the parallel variant splits
 envs across cores with ``prange``. Order inside one step (docs/simulator.md explains each):
 
@@ -242,7 +245,7 @@ def reset_env(veh, cnt, rng, order, e, p):
 
 
 # ---- dynamics ------------------------------------------------------------------------------
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def _sort_by_y(veh, order, e):
     """Insertion sort of the vehicle slots order[e] by Y. The order barely changes from one
     step to the next, so this is a single O(n) pass almost always."""
@@ -257,7 +260,7 @@ def _sort_by_y(veh, order, e):
         o[q + 1] = k
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def _idm_accelerations(veh, order, e, p):
     """Intelligent Driver Model acceleration of every other vehicle behind its leader: the
     nearest vehicle ahead (by bumper gap) whose footprint overlaps it laterally, the ego included
@@ -321,7 +324,7 @@ def _ego_events(veh, e, p):
     return collision, safety
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def step_env(veh, cnt, rng, order, e, action, p):
     """Advance env e by one step; returns (reward, outcome code)."""
     dt = p[P_DT]
@@ -392,7 +395,7 @@ def step_env(veh, cnt, rng, order, e, action, p):
 
 
 # ---- observation ---------------------------------------------------------------------------
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def observe_grid(veh, e, p, obs):
     """Occupancy grid obs[e] of shape (grid_lanes, rows): column c is lane ego_lane + c - half,
     row r covers [r - grid_behind_m, r + 1 - grid_behind_m) metres from the ego's centre; a cell
@@ -428,7 +431,7 @@ def observe_grid(veh, e, p, obs):
                     row[r] = value
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def write_vehicle_list(veh, e, p, out):
     """Ego-centric list out[e, k - 1] of other vehicle k (see layout.VEHICLE_DTYPE)."""
     lw = p[P_LANE_W]
@@ -457,7 +460,7 @@ def write_vehicle_list(veh, e, p, out):
 
 
 # ---- batch entry points --------------------------------------------------------------------
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def _write_outputs(veh, cnt, e, p, reward, code, out, obs, vlist):
     out[e, OUT_REWARD] = reward
     out[e, OUT_OUTCOME] = code
@@ -471,7 +474,7 @@ def _write_outputs(veh, cnt, e, p, reward, code, out, obs, vlist):
         write_vehicle_list(veh, e, p, vlist)
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def _advance(veh, cnt, rng, order, e, action, p, obs, out, vlist):
     """One env of a batch: a NEXT_STEP autoreset if its last step ended the episode, else a step;
     then its outputs and observation."""

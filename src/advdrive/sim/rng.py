@@ -19,7 +19,7 @@ _S30, _S27, _S31, _S11 = np.uint64(30), np.uint64(27), np.uint64(31), np.uint64(
 _TO_UNIT = 1.0 / 9007199254740992.0  # 2**-53
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def uniform(rng, e):
     """Next float in [0, 1) from env ``e``'s stream (advances ``rng[e]``)."""
     s = rng[e] + _GOLDEN
