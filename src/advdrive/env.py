@@ -48,7 +48,8 @@ class AdversaryLaneChangeEnv(gym.Env):
     steps (16 ms each, 128 s of driving).
 
     **info** ``outcome`` (None, or "success", "collision", "safety", "timeout" on the last step),
-    ``speed_kmh``, ``lane`` (of the ego's centre), ``target_lane``, ``switching``, ``step``, and
+    ``speed_kmh``, ``lane`` (of the ego's centre), ``target_lane``, ``switching``, ``step``,
+    ``lateral_m`` (the ego's lateral centre from the left road edge), and
     ``vehicles``: the ego-centric list of the other vehicles, as a dict of equal-length arrays,
     one entry per vehicle slot, with the fields of ``advdrive.sim.VEHICLE_DTYPE`` (``dy_m``,
     ``dx_m``, ``gap_m``, ``lane``, ``corridor``, ``speed_kmh``, ``length_m``, ``width_m``,
@@ -134,7 +135,7 @@ class AdversaryLaneChangeEnv(gym.Env):
 
     # ---- helpers -------------------------------------------------------------------------
     def _info(self, res) -> tuple[tuple[float, int], dict[str, Any]]:
-        reward, code, speed_kmh, lane, target_lane, switching, step = res.out[0].tolist()
+        reward, code, speed_kmh, lane, target_lane, switching, step, lateral_m = res.out[0].tolist()
         code = int(code)
         info = {
             "outcome": OUTCOME_NAMES[code],
@@ -143,6 +144,7 @@ class AdversaryLaneChangeEnv(gym.Env):
             "target_lane": int(target_lane),
             "switching": switching != 0.0,
             "step": int(step),
+            "lateral_m": lateral_m,
         }
         if res.vehicles is not None:
             info["vehicles"] = vehicle_columns(res.vehicles[0])

@@ -18,7 +18,16 @@ from gymnasium.vector.utils import batch_space
 from .config import ScenarioConfig
 from .env import RENDER_MODES, _scene_option, observation_space
 from .sim import OUTCOME_NAMES, TrafficBatch
-from .sim.layout import N_ACTIONS, OUT_LANE, OUT_SPEED_KMH, OUT_STEP, OUT_SWITCHING, OUT_TARGET_LANE, vehicle_columns
+from .sim.layout import (
+    N_ACTIONS,
+    OUT_LANE,
+    OUT_LATERAL,
+    OUT_SPEED_KMH,
+    OUT_STEP,
+    OUT_SWITCHING,
+    OUT_TARGET_LANE,
+    vehicle_columns,
+)
 from .sim.rng import draw_stream_seed
 
 _OUTCOMES = np.array(OUTCOME_NAMES, dtype=object)
@@ -31,7 +40,7 @@ class AdversaryLaneChangeVectorEnv(VectorEnv):
     Autoreset is Gymnasium's ``NEXT_STEP`` mode: the step after an env's episode ends resets it,
     ignoring its action, with reward 0. ``infos`` hold arrays with ``_key`` masks: ``outcome``
     (object array, set where an episode ended), ``speed_kmh``, ``lane``, ``target_lane``,
-    ``switching``, ``step`` and ``vehicles`` (a dict of ``(num_envs, n_others)`` arrays, the
+    ``switching``, ``step``, ``lateral_m`` and ``vehicles`` (a dict of ``(num_envs, n_others)`` arrays, the
     fields of ``VEHICLE_DTYPE``; ``present == False`` marks empty slots of a hand-built scene).
 
     ``parallel`` (default: when ``num_envs >= 8``) spreads envs over numba's threads.
@@ -141,6 +150,7 @@ class AdversaryLaneChangeVectorEnv(VectorEnv):
             "target_lane": out[:, OUT_TARGET_LANE].astype(np.int64), "_target_lane": all_set,
             "switching": out[:, OUT_SWITCHING] != 0.0, "_switching": all_set,
             "step": out[:, OUT_STEP].astype(np.int64), "_step": all_set,
+            "lateral_m": out[:, OUT_LATERAL], "_lateral_m": all_set,
         }
         if res.vehicles is not None:
             infos["vehicles"], infos["_vehicles"] = vehicle_columns(res.vehicles), all_set

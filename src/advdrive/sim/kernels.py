@@ -34,6 +34,7 @@ from .layout import (
     MOTORCYCLE,
     NONE,
     OUT_LANE,
+    OUT_LATERAL,
     OUT_OUTCOME,
     OUT_REWARD,
     OUT_SPEED_KMH,
@@ -469,6 +470,7 @@ def _write_outputs(veh, cnt, e, p, reward, code, out, obs, vlist):
     out[e, OUT_TARGET_LANE] = cnt[e, EGO_TARGET_LANE]
     out[e, OUT_SWITCHING] = 1.0 if veh[e, X, 0] != veh[e, X_TARGET, 0] else 0.0
     out[e, OUT_STEP] = cnt[e, STEPS]
+    out[e, OUT_LATERAL] = veh[e, X, 0]
     observe_grid(veh, e, p, obs)
     if vlist.shape[0] > 0:
         write_vehicle_list(veh, e, p, vlist)

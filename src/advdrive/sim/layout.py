@@ -41,7 +41,8 @@ OUT_LANE = 3  # ego's lane (of its centre)
 OUT_TARGET_LANE = 4  # lane the ego is heading to
 OUT_SWITCHING = 5  # 1.0 while the ego's lane change runs
 OUT_STEP = 6  # steps taken in the episode
-N_OUT = 7
+OUT_LATERAL = 7  # ego's lateral centre, m from the left road edge
+N_OUT = 8
 
 # ---- outcomes (int8 codes) ------------------------------------------------------------------
 NONE, SUCCESS, COLLISION, SAFETY, TIMEOUT = 0, 1, 2, 3, 4
