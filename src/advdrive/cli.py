@@ -64,6 +64,33 @@ def cmd_simulate(args: argparse.Namespace) -> int:
     return 0
 
 
+def policy_by_name(name: str, config: ScenarioConfig):
+    """A batch policy (obs, infos, rng) -> actions for a scripted policy or a planner name."""
+    from .evaluation import SCRIPTED_POLICIES
+    from .planners import PLANNERS, make_planner
+
+    if name in SCRIPTED_POLICIES:
+        return SCRIPTED_POLICIES[name]
+    if name in PLANNERS:
+        planner = make_planner(name, config)
+        return lambda obs, infos, rng: planner.batch(obs, infos)
+    raise ValueError(f"unknown policy {name!r}; choose from {sorted(SCRIPTED_POLICIES) + sorted(PLANNERS)}")
+
+
+def cmd_evaluate(args: argparse.Namespace) -> int:
+    from .evaluation import format_table, run_episodes
+
+    config = parse_overrides(args.set)
+    result = run_episodes(policy_by_name(args.policy, config), args.episodes, seed=args.seed,
+                          num_envs=args.num_envs, config=config, policy_name=args.policy)
+    print(format_table([result]))
+    print(f"\n{result.episodes} test episodes, env seeds {args.seed}..{args.seed + result.num_envs - 1}")
+    if args.out:
+        write_json_atomic(Path(args.out), result.to_dict())
+        print(f"wrote {args.out}")
+    return 0
+
+
 def build_parser() -> argparse.ArgumentParser:
     from .evaluation import SCRIPTED_POLICIES
 
@@ -78,6 +105,17 @@ def build_parser() -> argparse.ArgumentParser:
                      help="override a ScenarioConfig field, e.g. --set adversary_lane_change_prob=0")
     sim.add_argument("--out", help="also write the results as JSON here")
     sim.set_defaults(func=cmd_simulate)
+
+    from .planners import PLANNERS
+
+    ev = sub.add_parser("evaluate", help="test episodes of a policy or planner: outcome rates with 95%% intervals")
+    ev.add_argument("--policy", choices=sorted(SCRIPTED_POLICIES) + sorted(PLANNERS), required=True)
+    ev.add_argument("--episodes", type=_positive_int, default=1000)
+    ev.add_argument("--seed", type=int, default=10_000, help="first env seed (test seeds, apart from training's)")
+    ev.add_argument("--num-envs", type=_positive_int, default=64)
+    ev.add_argument("--set", action="append", default=[], metavar="KEY=VALUE", help="override a ScenarioConfig field")
+    ev.add_argument("--out", help="write the results (rates, intervals, config, seeds, per-episode) as JSON")
+    ev.set_defaults(func=cmd_evaluate)
     return parser
 
 

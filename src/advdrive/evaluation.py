@@ -103,7 +103,7 @@ def run_episodes(
     quota = np.full(num_envs, episodes // num_envs)
     quota[: episodes % num_envs] += 1
     env = gym.make_vec(ENV_ID, num_envs=num_envs, vectorization_mode="vector_entry_point",
-                       config=config, vehicle_list=False)
+                       config=config, vehicle_list=True)
     rng = np.random.default_rng(seed)
     obs, infos = env.reset(seed=seed)
     done_count = np.zeros(num_envs, dtype=np.int64)
