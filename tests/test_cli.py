@@ -51,3 +51,14 @@ def test_wilson_interval_against_a_hand_computed_case():
     r = Rate.of(10, 100)  # p = 0.1, n = 100: Wilson 95% interval [0.0552, 0.1744]
     assert (round(r.low, 4), round(r.high, 4)) == (0.0552, 0.1744)
     assert math.isnan(Rate.of(0, 0).rate)
+
+
+def test_evaluate_planners_side_by_side(tmp_path, capsys):
+    out = tmp_path / "planners.json"
+    assert main(["evaluate", "--policy", "p1,p2", "--episodes", "12", "--num-envs", "6", "--out", str(out)]) == 0
+    assert "| metric | p1 | p2 |" in capsys.readouterr().out
+    data = json.loads(out.read_text())
+    assert set(data) == {"p1", "p2"} and data["p1"]["episodes"] == 12 and data["p1"]["env_seeds"][0] == 10_000
+    assert (tmp_path / "planners.md").read_text().startswith("| metric | p1 | p2 |")
+    assert main(["evaluate", "--policy", "p1,p7", "--episodes", "5"]) == 2
+    assert "unknown policy 'p7'" in capsys.readouterr().err

@@ -81,13 +81,17 @@ def cmd_evaluate(args: argparse.Namespace) -> int:
     from .evaluation import format_table, run_episodes
 
     config = parse_overrides(args.set)
-    result = run_episodes(policy_by_name(args.policy, config), args.episodes, seed=args.seed,
-                          num_envs=args.num_envs, config=config, policy_name=args.policy)
-    print(format_table([result]))
-    print(f"\n{result.episodes} test episodes, env seeds {args.seed}..{args.seed + result.num_envs - 1}")
+    names = [n.strip() for n in args.policy.split(",") if n.strip()]
+    policies = {name: policy_by_name(name, config) for name in names}  # unknown names fail before any run
+    results = [run_episodes(policy, args.episodes, seed=args.seed, num_envs=args.num_envs, config=config,
+                            policy_name=name) for name, policy in policies.items()]
+    print(format_table(results))
+    print(f"\n{args.episodes} test episodes each, env seeds {args.seed}..{args.seed + results[0].num_envs - 1}")
     if args.out:
-        write_json_atomic(Path(args.out), result.to_dict())
-        print(f"wrote {args.out}")
+        data = results[0].to_dict() if len(results) == 1 else {r.policy: r.to_dict() for r in results}
+        write_json_atomic(Path(args.out), data)
+        Path(args.out).with_suffix(".md").write_text(format_table(results) + "\n")
+        print(f"wrote {args.out} and {Path(args.out).with_suffix('.md')}")
     return 0
 
 
@@ -109,7 +113,8 @@ def build_parser() -> argparse.ArgumentParser:
     from .planners import PLANNERS
 
     ev = sub.add_parser("evaluate", help="test episodes of a policy or planner: outcome rates with 95%% intervals")
-    ev.add_argument("--policy", choices=sorted(SCRIPTED_POLICIES) + sorted(PLANNERS), required=True)
+    ev.add_argument("--policy", required=True,
+                    help=f"one or more, comma-separated, of {', '.join(sorted(SCRIPTED_POLICIES) + sorted(PLANNERS))}")
     ev.add_argument("--episodes", type=_positive_int, default=1000)
     ev.add_argument("--seed", type=int, default=10_000, help="first env seed (test seeds, apart from training's)")
     ev.add_argument("--num-envs", type=_positive_int, default=64)
