@@ -7,8 +7,6 @@ env, hence the same trajectories for the same seeds.
 
 from __future__ import annotations
 
-from dataclasses import dataclass
-
 import numpy as np
 
 from ..config import KMH, ScenarioConfig
@@ -38,29 +36,26 @@ from .layout import (
 from .scene import Scene
 
 
-@dataclass
 class StepResult:
     """Outputs of one batched step (or reset). Every array is fresh: nothing aliases the state."""
 
-    obs: np.ndarray  # float32 (n, grid_lanes, rows)
-    out: np.ndarray  # float64 (n, N_OUT): reward, outcome code and ego read-outs (layout.OUT_*)
-    vehicles: np.ndarray | None  # VEHICLE_DTYPE (n, n_others), or None when not asked for
+    __slots__ = ("obs", "out", "vehicles", "outcome", "terminated", "truncated")
+
+    def __init__(self, obs: np.ndarray, out: np.ndarray, vehicles: np.ndarray | None):
+        self.obs = obs  # float32 (n, grid_lanes, rows)
+        self.out = out  # float64 (n, N_OUT): reward, outcome code and ego read-outs (layout.OUT_*)
+        self.vehicles = vehicles  # VEHICLE_DTYPE (n, n_others), or None when not asked for
+
+    def finish(self) -> StepResult:
+        """Derive the per-env flags once the kernel has filled ``out``."""
+        self.outcome = self.out[:, OUT_OUTCOME].astype(np.int8)  # codes of layout.OUTCOME_NAMES
+        self.terminated = _TERMINAL[self.outcome]
+        self.truncated = self.outcome == TIMEOUT
+        return self
 
     @property
     def reward(self) -> np.ndarray:
         return self.out[:, OUT_REWARD]
-
-    @property
-    def outcome(self) -> np.ndarray:
-        return self.out[:, OUT_OUTCOME].astype(np.int8)
-
-    @property
-    def terminated(self) -> np.ndarray:
-        return _TERMINAL[self.outcome]
-
-    @property
-    def truncated(self) -> np.ndarray:
-        return self.outcome == TIMEOUT
 
 
 _TERMINAL = np.array(IS_TERMINAL)
@@ -97,14 +92,14 @@ class TrafficBatch:
         res = self._outputs()
         kernels.observe_all(self.vehicles, self.counters, self.params, res.obs, res.out,
                             self._no_list if res.vehicles is None else res.vehicles)
-        return res
+        return res.finish()
 
     def step(self, actions: np.ndarray) -> StepResult:
         """One step of every env (int64 actions); an env whose episode ended last step resets."""
         res = self._outputs()
         self._step_kernel(self.vehicles, self.counters, self.streams, self.order, actions, self.params,
                           res.obs, res.out, self._no_list if res.vehicles is None else res.vehicles)
-        return res
+        return res.finish()
 
     def _outputs(self) -> StepResult:
         n = self.n_envs

@@ -30,6 +30,8 @@ from .layout import (
     DECELERATE,
     DESIRED_SPEED,
     EGO_TARGET_LANE,
+    LEADER_GAP,
+    LEADER_SPEED,
     LENGTH,
     MOTORCYCLE,
     NONE,
@@ -100,26 +102,26 @@ _START_TRIES = 200
 
 
 # ---- geometry ------------------------------------------------------------------------------
-@njit(cache=True, inline="always")
+@njit(cache=True, inline="always", error_model="numpy")
 def lane_of(x, p):
     """Lane holding lateral position ``x`` (0 = leftmost), clipped to the road."""
     lane = int(math.floor(x / p[P_LANE_W]))
     return min(max(lane, 0), int(p[P_N_LANES]) - 1)
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True, inline="always", error_model="numpy")
 def lane_centre(lane, p):
     return (lane + 0.5) * p[P_LANE_W]
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True, inline="always", error_model="numpy")
 def _lateral_overlap(veh, e, i, k):
     """Footprints of i and k overlap laterally (strictly: touching edges do not)."""
     return abs(veh[e, X, i] - veh[e, X, k]) < 0.5 * (veh[e, WIDTH, i] + veh[e, WIDTH, k])
 
 
 # ---- spawning ------------------------------------------------------------------------------
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def _draw_body(veh, e, j, p, rng):
     """Type, size and speed of a (re)spawned vehicle; the adversary flag belongs to the slot."""
     moto = uniform(rng, e) < p[P_MOTO_FRAC]
@@ -131,7 +133,7 @@ def _draw_body(veh, e, j, p, rng):
     veh[e, DESIRED_SPEED, j] = v
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def _draw_lateral(veh, e, j, p, rng):
     """A random lane, and for a motorcycle a random corridor in it; cars ride the lane centre."""
     n_lanes = int(p[P_N_LANES])
@@ -143,7 +145,7 @@ def _draw_lateral(veh, e, j, p, rng):
     return lane_centre(lane, p)
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def _is_clear(veh, e, j, x, y, p):
     """Could vehicle j stand at (x, y) without overlapping anyone, and without anyone having to
     brake harder than ``max_brake_mps2`` to avoid it? Lane changes in progress count with their
@@ -167,7 +169,7 @@ def _is_clear(veh, e, j, x, y, p):
     return True
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def _place(veh, e, j, x, y):
     veh[e, X, j] = x
     veh[e, X_TARGET, j] = x
@@ -175,7 +177,7 @@ def _place(veh, e, j, x, y):
     veh[e, PRESENT, j] = 1.0
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def respawn(veh, e, j, p, rng, edge):
     """Vehicle j reappears at the window edge ``edge`` (+1 top, -1 bottom) as a new vehicle.
 
@@ -198,7 +200,7 @@ def respawn(veh, e, j, p, rng, edge):
     _place(veh, e, j, x, y + edge * k * step)
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def _clear_of_ego_start(veh, e, j, x, y, p):
     """At reset nobody stands in the ego's path within ``start_clearance_m``."""
     if abs(x - veh[e, X, 0]) >= 0.5 * (veh[e, WIDTH, j] + veh[e, WIDTH, 0]):
@@ -206,7 +208,7 @@ def _clear_of_ego_start(veh, e, j, x, y, p):
     return abs(y) - 0.5 * (veh[e, LENGTH, j] + veh[e, LENGTH, 0]) >= p[P_START_CLEAR]
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def reset_env(veh, cnt, rng, order, e, p):
     """A new episode: the ego in its start lane, others scattered over the window."""
     n_lanes = int(p[P_N_LANES])
@@ -246,7 +248,7 @@ def reset_env(veh, cnt, rng, order, e, p):
 
 
 # ---- dynamics ------------------------------------------------------------------------------
-@njit(cache=True, inline="always")
+@njit(cache=True, inline="always", error_model="numpy")
 def _sort_by_y(veh, order, e):
     """Insertion sort of the vehicle slots order[e] by Y. The order barely changes from one
     step to the next, so this is a single O(n) pass almost always."""
@@ -261,7 +263,7 @@ def _sort_by_y(veh, order, e):
         o[q + 1] = k
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True, inline="always", error_model="numpy")
 def _idm_accelerations(veh, order, e, p):
     """Intelligent Driver Model acceleration of every other vehicle behind its leader: the
     nearest vehicle ahead (by bumper gap) whose footprint overlaps it laterally, the ego included
@@ -275,7 +277,6 @@ def _idm_accelerations(veh, order, e, p):
     for r in range(n):
         i = o[r]
         if i == 0 or veh[e, PRESENT, i] == 0.0:
-            veh[e, ACCEL, i] = 0.0
             continue
         xi, yi = veh[e, X, i], veh[e, Y, i]
         half_wi, half_li = 0.5 * veh[e, WIDTH, i], 0.5 * veh[e, LENGTH, i]
@@ -292,15 +293,24 @@ def _idm_accelerations(veh, order, e, p):
             g = dy - half_li - 0.5 * veh[e, LENGTH, k]
             if g < gap:
                 gap, v_lead = g, veh[e, SPEED, k]
+        veh[e, LEADER_GAP, i] = gap
+        veh[e, LEADER_SPEED, i] = v_lead
+    # The IDM formula itself, in a second branch-free pass that LLVM vectorises (its divisions
+    # dominate when done one vehicle at a time inside the search above).
+    inv_sqrt_ab2 = 1.0 / sqrt_ab2
+    for i in range(1, n):
         v = veh[e, SPEED, i]
-        acc = a * (1.0 - (v / max(veh[e, DESIRED_SPEED, i], 0.1)) ** 4)
-        if gap < 1e9:
-            s_star = s0 + max(0.0, v * headway + v * (v - v_lead) / sqrt_ab2)
-            acc -= a * (s_star / max(gap, 0.1)) ** 2
-        veh[e, ACCEL, i] = max(acc, -p[P_MAX_BRAKE])
+        gap = veh[e, LEADER_GAP, i]
+        ratio = v / max(veh[e, DESIRED_SPEED, i], 0.1)
+        ratio *= ratio
+        s_star = s0 + max(0.0, v * headway + v * (v - veh[e, LEADER_SPEED, i]) * inv_sqrt_ab2)
+        interaction = s_star / max(gap, 0.1)
+        interaction = interaction * interaction if gap < 1e9 else 0.0
+        acc = a * (1.0 - ratio * ratio - interaction)
+        veh[e, ACCEL, i] = max(acc, -p[P_MAX_BRAKE]) if veh[e, PRESENT, i] != 0.0 else 0.0
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True, inline="always", error_model="numpy")
 def _move_lateral(veh, e, i, step):
     dx = veh[e, X_TARGET, i] - veh[e, X, i]
     if abs(dx) <= step + 1e-9:  # the tolerance absorbs rounding, so a change takes exactly its steps
@@ -309,7 +319,7 @@ def _move_lateral(veh, e, i, step):
         veh[e, X, i] += step if dx > 0.0 else -step
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True, inline="always", error_model="numpy")
 def _ego_events(veh, e, p):
     """(collision, safety breaking): footprints overlap; or another vehicle, overlapping the ego
     laterally, has its bumper within ``safety_distance_m`` of the ego's front or back."""
@@ -325,7 +335,7 @@ def _ego_events(veh, e, p):
     return collision, safety
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True, inline="always", error_model="numpy")
 def step_env(veh, cnt, rng, order, e, action, p):
     """Advance env e by one step; returns (reward, outcome code)."""
     dt = p[P_DT]
@@ -396,7 +406,7 @@ def step_env(veh, cnt, rng, order, e, action, p):
 
 
 # ---- observation ---------------------------------------------------------------------------
-@njit(cache=True, inline="always")
+@njit(cache=True, inline="always", error_model="numpy")
 def observe_grid(veh, e, p, obs):
     """Occupancy grid obs[e] of shape (grid_lanes, rows): column c is lane ego_lane + c - half,
     row r covers [r - grid_behind_m, r + 1 - grid_behind_m) metres from the ego's centre; a cell
@@ -432,7 +442,7 @@ def observe_grid(veh, e, p, obs):
                     row[r] = value
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True, inline="always", error_model="numpy")
 def write_vehicle_list(veh, e, p, out):
     """Ego-centric list out[e, k - 1] of other vehicle k (see layout.VEHICLE_DTYPE)."""
     lw = p[P_LANE_W]
@@ -461,7 +471,7 @@ def write_vehicle_list(veh, e, p, out):
 
 
 # ---- batch entry points --------------------------------------------------------------------
-@njit(cache=True, inline="always")
+@njit(cache=True, inline="always", error_model="numpy")
 def _write_outputs(veh, cnt, e, p, reward, code, out, obs, vlist):
     out[e, OUT_REWARD] = reward
     out[e, OUT_OUTCOME] = code
@@ -476,7 +486,7 @@ def _write_outputs(veh, cnt, e, p, reward, code, out, obs, vlist):
         write_vehicle_list(veh, e, p, vlist)
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True, inline="always", error_model="numpy")
 def _advance(veh, cnt, rng, order, e, action, p, obs, out, vlist):
     """One env of a batch: a NEXT_STEP autoreset if its last step ended the episode, else a step;
     then its outputs and observation."""
@@ -490,26 +500,26 @@ def _advance(veh, cnt, rng, order, e, action, p, obs, out, vlist):
     _write_outputs(veh, cnt, e, p, reward, code, out, obs, vlist)
 
 
-@njit(cache=True, parallel=True)
+@njit(cache=True, parallel=True, error_model="numpy")
 def step_parallel(veh, cnt, rng, order, actions, p, obs, out, vlist):
     for e in prange(veh.shape[0]):
         _advance(veh, cnt, rng, order, e, actions[e], p, obs, out, vlist)
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def step_serial(veh, cnt, rng, order, actions, p, obs, out, vlist):
     for e in range(veh.shape[0]):
         _advance(veh, cnt, rng, order, e, actions[e], p, obs, out, vlist)
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def reset_masked(veh, cnt, rng, order, mask, p):
     for e in range(veh.shape[0]):
         if mask[e]:
             reset_env(veh, cnt, rng, order, e, p)
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def observe_all(veh, cnt, p, obs, out, vlist):
     """Outputs of every env as at the start of an episode (reward 0, no outcome)."""
     for e in range(veh.shape[0]):

@@ -24,7 +24,9 @@ ADVERSARY = 7  # 1.0 or 0.0
 MOTORCYCLE = 8  # 1.0 or 0.0
 PRESENT = 9  # 1.0 or 0.0; absent slots (hand-built scenes) take no part in anything
 ACCEL = 10  # m/s^2 of the last step (IDM for others)
-N_FIELDS = 11
+LEADER_GAP = 11  # bumper gap to the IDM leader at the last step, m (1e9: none)
+LEADER_SPEED = 12  # that leader's speed, m/s
+N_FIELDS = 13
 EGO = 0
 
 # ---- per-env counters: int64 (n_envs, N_COUNTERS) -------------------------------------------
