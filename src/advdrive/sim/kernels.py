@@ -202,10 +202,16 @@ def respawn(veh, e, j, p, rng, edge):
 
 @njit(cache=True, error_model="numpy")
 def _clear_of_ego_start(veh, e, j, x, y, p):
-    """At reset nobody stands in the ego's path within ``start_clearance_m``."""
+    """At reset nobody stands in the ego's path within ``start_clearance_m`` plus the distance
+    needed to shed the closing speed: braking at the ego's deceleration behind a slower vehicle
+    ahead, at ``max_brake_mps2`` for a faster one behind. No start is lost before the first step."""
     if abs(x - veh[e, X, 0]) >= 0.5 * (veh[e, WIDTH, j] + veh[e, WIDTH, 0]):
         return True
-    return abs(y) - 0.5 * (veh[e, LENGTH, j] + veh[e, LENGTH, 0]) >= p[P_START_CLEAR]
+    closing = veh[e, SPEED, 0] - veh[e, SPEED, j] if y > 0.0 else veh[e, SPEED, j] - veh[e, SPEED, 0]
+    need = p[P_START_CLEAR]
+    if closing > 0.0:
+        need += closing * closing / (2.0 * (p[P_DECEL] if y > 0.0 else p[P_MAX_BRAKE]))
+    return abs(y) - 0.5 * (veh[e, LENGTH, j] + veh[e, LENGTH, 0]) >= need
 
 
 @njit(cache=True, error_model="numpy")
