@@ -192,13 +192,13 @@ def _random_actions(n: int, shape: tuple[int, ...], dtype, seed: int = 0) -> np.
 
 
 # ---- ours ----------------------------------------------------------------------------------
-def bench_batched(n_envs: int, vehicle_list: bool, settings: Settings) -> dict:
+def bench_batched(n_envs: int, vehicle_list: bool, settings: Settings, copy: bool = True) -> dict:
     import gymnasium as gym
 
     import advdrive
 
     env = gym.make_vec(advdrive.ENV_ID, num_envs=n_envs, vectorization_mode="vector_entry_point",
-                       vehicle_list=vehicle_list)
+                       vehicle_list=vehicle_list, copy=copy)
     t = time.perf_counter()
     env.reset(seed=0)
     acts = _random_actions(4, (64, n_envs), np.int64)
@@ -583,6 +583,8 @@ def main(argv: list[str] | None = None) -> int:
     results["ours"]["batched_best_num_envs"] = best_n
     results["ours"]["batched_vehicle_list"] = step(f"batched N={best_n}, vehicle_list=True",
                                                    lambda: bench_batched(best_n, True, settings))
+    results["ours"]["batched_copy_false"] = step(f"batched N={best_n}, copy=False (reused output arrays)",
+                                                 lambda: bench_batched(best_n, False, settings, copy=False))
     # 2. ours, single env
     results["ours"]["single"] = step("single env (gym.make)", lambda: bench_single(False, settings))
     results["ours"]["single_vehicle_list"] = step("single env, vehicle_list=True",
@@ -631,6 +633,8 @@ def main(argv: list[str] | None = None) -> int:
         rows.append((f"advdrive batched N={n}{' (best)' if n == best_n else ''}", r["steps_per_s"], None, dt,
                      f"{ms}, autoreset {100 * r['autoreset_fraction']:.1f}% of calls"))
     rows.append((f"advdrive batched N={best_n}, vehicle_list=True", ours_bv, None, dt, ms))
+    ours_bc = results["ours"]["batched_copy_false"]["steps_per_s"]
+    rows.append((f"advdrive batched N={best_n}, copy=False", ours_bc, None, dt, f"{ms}, output arrays reused"))
     rows.append(("advdrive single env (gym.make)", ours_s, None, dt,
                  f"{ms}, wrappers {results['ours']['single']['wrappers']}"))
     rows.append(("advdrive single env, vehicle_list=True", ours_sv, None, dt, ms))
@@ -679,6 +683,7 @@ def main(argv: list[str] | None = None) -> int:
     vs_ep = ratios["batched / EnvPool (16 envs, 2 threads)"]
     targets = {
         "batched >= 1,000,000 steps/s": {"value": ours_b, "ok": ours_b >= TARGET_BATCHED},
+        "batched, copy=False >= 1,000,000 steps/s": {"value": ours_bc, "ok": ours_bc >= TARGET_BATCHED},
         "batched >= 5x EnvPool (same run)": {"value": vs_ep,
                                              "ok": None if vs_ep is None else vs_ep >= TARGET_VS_ENVPOOL},
         "single >= 30,000 steps/s": {"value": ours_s, "ok": ours_s >= TARGET_SINGLE},

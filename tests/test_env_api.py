@@ -155,3 +155,18 @@ def test_gym_make_works_in_spawned_subprocesses():
 def test_module_prefixed_id_imports_the_package():
     env = gym.make("advdrive:advdrive/AdversaryLaneChange-v0")
     assert env.reset(seed=0)[0].shape == (5, 100)
+
+
+def test_vector_copy_false_reuses_arrays_and_gives_the_same_trajectory():
+    fresh = gym.make_vec(advdrive.ENV_ID, num_envs=4, vectorization_mode="vector_entry_point")
+    reused = gym.make_vec(advdrive.ENV_ID, num_envs=4, vectorization_mode="vector_entry_point", copy=False)
+    fresh.reset(seed=2)
+    reused.reset(seed=2)
+    actions = np.array([0, 1, 2, 3])
+    first_fresh, *_ = fresh.step(actions)
+    first_reused, *_ = reused.step(actions)
+    assert np.array_equal(first_fresh, first_reused)
+    second_fresh, *_ = fresh.step(actions)
+    second_reused, *_ = reused.step(actions)
+    assert np.shares_memory(second_reused, first_reused), "copy=False hands out the same buffer"
+    assert not np.shares_memory(second_fresh, first_fresh) and np.array_equal(second_fresh, second_reused)

@@ -44,6 +44,8 @@ class AdversaryLaneChangeVectorEnv(VectorEnv):
     fields of ``VEHICLE_DTYPE``; ``present == False`` marks empty slots of a hand-built scene).
 
     ``parallel`` (default: when ``num_envs >= 8``) spreads envs over numba's threads.
+    ``copy=False`` (as in Gymnasium's ``SyncVectorEnv``) returns the same observation, reward and
+    info arrays every step, overwritten in place: about 5% faster, but copy what you keep.
     """
 
     def __init__(
@@ -54,17 +56,19 @@ class AdversaryLaneChangeVectorEnv(VectorEnv):
         vehicle_list: bool = True,
         parallel: bool | None = None,
         observation: str = "grid",
+        copy: bool = True,
         **kwargs: Any,
     ):
         if kwargs:
             raise ValueError(f"unknown argument(s) {sorted(kwargs)}; allowed: config, render_mode, "
-                             "vehicle_list, parallel, observation")
+                             "vehicle_list, parallel, observation, copy")
         if render_mode is not None and render_mode not in RENDER_MODES:
             raise ValueError(f"render_mode must be one of {RENDER_MODES} or None, got {render_mode!r}")
         self.config = ScenarioConfig.coerce(config)
         self.num_envs = int(num_envs)
         parallel = self.num_envs >= 8 if parallel is None else bool(parallel)
-        self.sim = TrafficBatch(self.config, self.num_envs, parallel=parallel, vehicle_list=bool(vehicle_list))
+        self.sim = TrafficBatch(self.config, self.num_envs, parallel=parallel, vehicle_list=bool(vehicle_list),
+                                fresh_outputs=bool(copy))
         self.metadata = {"render_modes": list(RENDER_MODES), "render_fps": 60,
                          "autoreset_mode": AutoresetMode.NEXT_STEP}
         self.render_mode = render_mode

@@ -64,7 +64,8 @@ _TERMINAL = np.array(IS_TERMINAL)
 class TrafficBatch:
     """State and kernels of ``n_envs`` adversary lane-change simulations."""
 
-    def __init__(self, config: ScenarioConfig, n_envs: int, *, parallel: bool, vehicle_list: bool):
+    def __init__(self, config: ScenarioConfig, n_envs: int, *, parallel: bool, vehicle_list: bool,
+                 fresh_outputs: bool = True):
         if not isinstance(n_envs, (int, np.integer)) or n_envs < 1:
             raise ValueError(f"n_envs must be a positive integer, got {n_envs!r}")
         self.config = config
@@ -80,6 +81,10 @@ class TrafficBatch:
         self.vehicle_list = vehicle_list
         self._step_kernel = kernels.step_parallel if parallel else kernels.step_serial
         self._no_list = np.zeros((0, config.n_others), dtype=VEHICLE_DTYPE)
+        # fresh_outputs=False writes every step into the same arrays: faster (no cold memory to
+        # fill), but a caller must copy what it keeps past the next step.
+        self.fresh_outputs = fresh_outputs
+        self._buffers: tuple | None = None
 
     def reset(self, mask: np.ndarray | None = None) -> StepResult:
         """Start new episodes in the envs selected by ``mask`` (all by default)."""
@@ -102,12 +107,14 @@ class TrafficBatch:
         return res.finish()
 
     def _outputs(self) -> StepResult:
-        n = self.n_envs
-        return StepResult(
-            np.empty((n, *self.config.grid_shape), dtype=np.float32),
-            np.empty((n, N_OUT)),
-            np.empty((n, self.config.n_others), VEHICLE_DTYPE) if self.vehicle_list else None,
-        )
+        if self._buffers is None or self.fresh_outputs:
+            n = self.n_envs
+            self._buffers = (
+                np.empty((n, *self.config.grid_shape), dtype=np.float32),
+                np.empty((n, N_OUT)),
+                np.empty((n, self.config.n_others), VEHICLE_DTYPE) if self.vehicle_list else None,
+            )
+        return StepResult(*self._buffers)
 
     # ---- hand-built scenes -------------------------------------------------------------
     def load_scene(self, e: int, scene: Scene) -> None:
