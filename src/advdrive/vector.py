@@ -77,6 +77,7 @@ class AdversaryLaneChangeVectorEnv(VectorEnv):
         self.observation_space = batch_space(self.single_observation_space, self.num_envs)
         self.action_space = batch_space(self.single_action_space, self.num_envs)
         self._all = np.ones(self.num_envs, dtype=np.bool_)
+        self._no_outcomes = np.full(self.num_envs, None, dtype=object)
         self._stream_seeded = False
         self._viewers: list = []
         self._last_actions = np.ones(self.num_envs, dtype=np.int64)
@@ -147,8 +148,11 @@ class AdversaryLaneChangeVectorEnv(VectorEnv):
     def _infos(self, res) -> dict[str, Any]:
         out, all_set = res.out, self._all
         code = res.outcome
+        ended = code != 0
+        outcome = self._no_outcomes.copy()  # names only where an episode ended: few per step
+        outcome[ended] = _OUTCOMES[code[ended]]
         infos = {
-            "outcome": _OUTCOMES[code], "_outcome": code != 0,
+            "outcome": outcome, "_outcome": ended,
             "speed_kmh": out[:, OUT_SPEED_KMH], "_speed_kmh": all_set,
             "lane": out[:, OUT_LANE].astype(np.int64), "_lane": all_set,
             "target_lane": out[:, OUT_TARGET_LANE].astype(np.int64), "_target_lane": all_set,

@@ -7,6 +7,8 @@ env, hence the same trajectories for the same seeds.
 
 from __future__ import annotations
 
+from functools import cached_property
+
 import numpy as np
 
 from ..config import KMH, ScenarioConfig
@@ -37,28 +39,35 @@ from .scene import Scene
 
 
 class StepResult:
-    """Outputs of one batched step (or reset). Every array is fresh: nothing aliases the state."""
-
-    __slots__ = ("obs", "out", "vehicles", "outcome", "terminated", "truncated")
+    """Outputs of one batched step (or reset). Every array is fresh unless the batch reuses its
+    output buffers (``fresh_outputs=False``)."""
 
     def __init__(self, obs: np.ndarray, out: np.ndarray, vehicles: np.ndarray | None):
         self.obs = obs  # float32 (n, grid_lanes, rows)
         self.out = out  # float64 (n, N_OUT): reward, outcome code and ego read-outs (layout.OUT_*)
         self.vehicles = vehicles  # VEHICLE_DTYPE (n, n_others), or None when not asked for
 
-    def finish(self) -> StepResult:
-        """Derive the per-env flags once the kernel has filled ``out``."""
-        self.outcome = self.out[:, OUT_OUTCOME].astype(np.int8)  # codes of layout.OUTCOME_NAMES
-        self.terminated = _TERMINAL[self.outcome]
-        self.truncated = self.outcome == TIMEOUT
-        return self
-
     @property
     def reward(self) -> np.ndarray:
         return self.out[:, OUT_REWARD]
 
+    # Derived lazily: the single env reads ``out`` directly and never pays for these.
+    @cached_property
+    def outcome(self) -> np.ndarray:
+        return self.out[:, OUT_OUTCOME].astype(np.int8)  # codes of layout.OUTCOME_NAMES
 
-_TERMINAL = np.array(IS_TERMINAL)
+    @cached_property
+    def terminated(self) -> np.ndarray:
+        return (self.outcome >= _FIRST_TERMINAL) & (self.outcome <= _LAST_TERMINAL)
+
+    @cached_property
+    def truncated(self) -> np.ndarray:
+        return self.outcome == TIMEOUT
+
+
+_TERMINAL_CODES = [code for code, terminal in enumerate(IS_TERMINAL) if terminal]
+_FIRST_TERMINAL, _LAST_TERMINAL = min(_TERMINAL_CODES), max(_TERMINAL_CODES)
+assert _TERMINAL_CODES == list(range(_FIRST_TERMINAL, _LAST_TERMINAL + 1)), "terminal codes must be contiguous"
 
 
 class TrafficBatch:
@@ -97,14 +106,14 @@ class TrafficBatch:
         res = self._outputs()
         kernels.observe_all(self.vehicles, self.counters, self.params, res.obs, res.out,
                             self._no_list if res.vehicles is None else res.vehicles)
-        return res.finish()
+        return res
 
     def step(self, actions: np.ndarray) -> StepResult:
         """One step of every env (int64 actions); an env whose episode ended last step resets."""
         res = self._outputs()
         self._step_kernel(self.vehicles, self.counters, self.streams, self.order, actions, self.params,
                           res.obs, res.out, self._no_list if res.vehicles is None else res.vehicles)
-        return res.finish()
+        return res
 
     def _outputs(self) -> StepResult:
         if self._buffers is None or self.fresh_outputs:
