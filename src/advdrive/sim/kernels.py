@@ -272,35 +272,39 @@ def _sort_by_y(veh, order, e):
 @njit(cache=True, inline="always", error_model="numpy")
 def _idm_accelerations(veh, order, e, p):
     """Intelligent Driver Model acceleration of every other vehicle behind its leader: the
-    nearest vehicle ahead (by bumper gap) whose footprint overlaps it laterally, the ego included
-    if others yield to it. Leaders are found by scanning forward in the Y-sorted order."""
+    nearest vehicle ahead (by bumper gap) sharing one of its corridors (a car covers the three of
+    its lane, a motorcycle one, a vehicle changing lane those it straddles), the ego included if
+    others yield to it. One pass from the front of the Y-sorted order: ``nearest[c]`` is the last
+    vehicle seen in corridor c, i.e. the nearest one ahead of everyone still to come."""
     o = order[e]
     n = o.shape[0]
     a, b, s0, headway = p[P_IDM_A], p[P_IDM_B], p[P_IDM_S0], p[P_IDM_T]
     sqrt_ab2 = 2.0 * math.sqrt(a * b)
-    half_longest = 0.5 * max(p[P_CAR_L], p[P_MOTO_L])
     yield_ego = p[P_YIELD_EGO] != 0.0
-    for r in range(n):
+    n_corr = int(p[P_N_LANES]) * int(p[P_CORRIDORS])
+    corr_w = p[P_LANE_W] / p[P_CORRIDORS]
+    nearest = np.full(n_corr, -1, dtype=np.int64)
+    for r in range(n - 1, -1, -1):
         i = o[r]
-        if i == 0 or veh[e, PRESENT, i] == 0.0:
+        if veh[e, PRESENT, i] == 0.0:
             continue
-        xi, yi = veh[e, X, i], veh[e, Y, i]
-        half_wi, half_li = 0.5 * veh[e, WIDTH, i], 0.5 * veh[e, LENGTH, i]
-        gap, v_lead = 1e9, 0.0
-        for q in range(r + 1, n):
-            k = o[q]
-            dy = veh[e, Y, k] - yi
-            if dy - half_li - half_longest >= gap:
-                break  # sorted by Y: nobody further on can be closer
-            if dy <= 0.0 or veh[e, PRESENT, k] == 0.0 or (k == 0 and not yield_ego):
-                continue
-            if abs(veh[e, X, k] - xi) >= half_wi + 0.5 * veh[e, WIDTH, k]:
-                continue
-            g = dy - half_li - 0.5 * veh[e, LENGTH, k]
-            if g < gap:
-                gap, v_lead = g, veh[e, SPEED, k]
-        veh[e, LEADER_GAP, i] = gap
-        veh[e, LEADER_SPEED, i] = v_lead
+        half_w = 0.5 * veh[e, WIDTH, i]
+        c0 = max(0, int(math.floor((veh[e, X, i] - half_w) / corr_w)))
+        c1 = min(n_corr - 1, int(math.ceil((veh[e, X, i] + half_w) / corr_w)) - 1)
+        if i > 0:
+            yi, half_li = veh[e, Y, i], 0.5 * veh[e, LENGTH, i]
+            gap, v_lead = 1e9, 0.0
+            for c in range(c0, c1 + 1):
+                k = nearest[c]
+                if k >= 0 and veh[e, Y, k] > yi:
+                    g = veh[e, Y, k] - yi - half_li - 0.5 * veh[e, LENGTH, k]
+                    if g < gap:
+                        gap, v_lead = g, veh[e, SPEED, k]
+            veh[e, LEADER_GAP, i] = gap
+            veh[e, LEADER_SPEED, i] = v_lead
+        if i > 0 or yield_ego:
+            for c in range(c0, c1 + 1):
+                nearest[c] = i
     # The IDM formula itself, in a second branch-free pass that LLVM vectorises (its divisions
     # dominate when done one vehicle at a time inside the search above).
     inv_sqrt_ab2 = 1.0 / sqrt_ab2
