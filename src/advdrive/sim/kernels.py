@@ -114,13 +114,6 @@ def lane_centre(lane, p):
     return (lane + 0.5) * p[P_LANE_W]
 
 
-@njit(cache=True, inline="always", error_model="numpy")
-def _lateral_overlap(veh, e, i, k):
-    """Footprints of i and k overlap laterally (strictly: touching edges do not)."""
-    return abs(veh[e, X, i] - veh[e, X, k]) < 0.5 * (veh[e, WIDTH, i] + veh[e, WIDTH, k])
-
-
-# ---- spawning ------------------------------------------------------------------------------
 @njit(cache=True, error_model="numpy")
 def _draw_body(veh, e, j, p, rng):
     """Type, size and speed of a (re)spawned vehicle; the adversary flag belongs to the slot."""
@@ -333,15 +326,14 @@ def _move_lateral(veh, e, i, step):
 def _ego_events(veh, e, p):
     """(collision, safety breaking): footprints overlap; or another vehicle, overlapping the ego
     laterally, has its bumper within ``safety_distance_m`` of the ego's front or back."""
+    # Branch-free: which vehicles are beside the ego is unpredictable, so flags are or-ed.
     collision, safety = False, False
+    x0, half_w0, half_l0, zone = veh[e, X, 0], 0.5 * veh[e, WIDTH, 0], 0.5 * veh[e, LENGTH, 0], p[P_SAFETY_M]
     for k in range(1, veh.shape[2]):
-        if veh[e, PRESENT, k] == 0.0 or not _lateral_overlap(veh, e, 0, k):
-            continue
-        gap = abs(veh[e, Y, k]) - 0.5 * (veh[e, LENGTH, k] + veh[e, LENGTH, 0])
-        if gap < 0.0:
-            collision = True
-        elif gap < p[P_SAFETY_M]:
-            safety = True
+        beside = (veh[e, PRESENT, k] != 0.0) & (abs(veh[e, X, k] - x0) < half_w0 + 0.5 * veh[e, WIDTH, k])
+        gap = abs(veh[e, Y, k]) - half_l0 - 0.5 * veh[e, LENGTH, k]
+        collision |= beside & (gap < 0.0)
+        safety |= beside & (gap >= 0.0) & (gap < zone)
     return collision, safety
 
 
@@ -436,10 +428,9 @@ def observe_grid(veh, e, p, obs):
     for k in range(0 if p[P_SHOW_EGO] != 0.0 else 1, veh.shape[2]):
         y0 = veh[e, Y, k] - 0.5 * veh[e, LENGTH, k] + behind
         y1 = veh[e, Y, k] + 0.5 * veh[e, LENGTH, k] + behind
-        if y1 <= 0.0 or y0 >= n_rows or veh[e, PRESENT, k] == 0.0:
-            continue
-        r0 = max(0, int(math.floor(y0)))
-        r1 = min(n_rows, int(math.ceil(y1)))
+        # clamped rather than skipped: a vehicle outside the grid gets an empty row range
+        r0 = min(max(0, int(math.floor(y0))), n_rows)
+        r1 = max(min(n_rows, int(math.ceil(y1))), r0) if veh[e, PRESENT, k] != 0.0 else r0
         x0 = veh[e, X, k] - 0.5 * veh[e, WIDTH, k]
         x1 = veh[e, X, k] + 0.5 * veh[e, WIDTH, k]
         c0 = max(0, int(math.floor(x0 / lw))) - ego_lane + mid
