@@ -420,27 +420,25 @@ def observe_grid(veh, e, p, obs):
     n_cols, n_rows = grid.shape
     mid = n_cols // 2
     ego_lane = lane_of(veh[e, X, 0], p)
-    grid[:, :] = 0.0
+    edge = np.float32(p[P_EDGE_VALUE])
     for c in range(n_cols):
-        if not 0 <= ego_lane + c - mid < n_lanes:
-            grid[c, :] = p[P_EDGE_VALUE]
+        grid[c, :] = np.float32(0.0) if 0 <= ego_lane + c - mid < n_lanes else edge
     behind = p[P_GRID_BEHIND]
     for k in range(0 if p[P_SHOW_EGO] != 0.0 else 1, veh.shape[2]):
-        y0 = veh[e, Y, k] - 0.5 * veh[e, LENGTH, k] + behind
-        y1 = veh[e, Y, k] + 0.5 * veh[e, LENGTH, k] + behind
-        # clamped rather than skipped: a vehicle outside the grid gets an empty row range
-        r0 = min(max(0, int(math.floor(y0))), n_rows)
-        r1 = max(min(n_rows, int(math.ceil(y1))), r0) if veh[e, PRESENT, k] != 0.0 else r0
-        x0 = veh[e, X, k] - 0.5 * veh[e, WIDTH, k]
-        x1 = veh[e, X, k] + 0.5 * veh[e, WIDTH, k]
-        c0 = max(0, int(math.floor(x0 / lw))) - ego_lane + mid
-        c1 = min(n_lanes - 1, int(math.ceil(x1 / lw)) - 1) - ego_lane + mid
+        y, half_l = veh[e, Y, k] + behind, 0.5 * veh[e, LENGTH, k]
+        # about half the vehicles are outside the +-50 m grid: skip them before any rounding
+        if veh[e, PRESENT, k] == 0.0 or y + half_l <= 0.0 or y - half_l >= n_rows:
+            continue
+        r0 = max(0, int(math.floor(y - half_l)))
+        r1 = min(n_rows, int(math.ceil(y + half_l)))
+        x, half_w = veh[e, X, k], 0.5 * veh[e, WIDTH, k]
+        c0 = max(max(0, int(math.floor((x - half_w) / lw))) - ego_lane + mid, 0)
+        c1 = min(min(n_lanes - 1, int(math.ceil((x + half_w) / lw)) - 1) - ego_lane + mid, n_cols - 1)
         value = np.float32(veh[e, SPEED, k] / p[P_VMAX])
-        for c in range(max(c0, 0), min(c1, n_cols - 1) + 1):
+        for c in range(c0, c1 + 1):
             row = grid[c]
             for r in range(r0, r1):
-                if value > row[r]:
-                    row[r] = value
+                row[r] = max(row[r], value)  # the fastest vehicle wins a shared cell; branch-free
 
 
 @njit(cache=True, inline="always", error_model="numpy")
