@@ -68,17 +68,29 @@ def cmd_simulate(args: argparse.Namespace) -> int:
     return 0
 
 
-def policy_by_name(name: str, config: ScenarioConfig):
-    """A batch policy (obs, infos, rng) -> actions for a scripted policy or a planner name."""
+def policy_by_name(name: str, config: ScenarioConfig, checkpoint: str | None = None):
+    """A batch policy (obs, infos, rng) -> actions for a scripted policy, a planner or a trained agent."""
+    from .agents import AGENTS
     from .evaluation import SCRIPTED_POLICIES
     from .planners import PLANNERS, make_planner
 
+    if name in AGENTS:
+        if checkpoint is None:
+            raise ValueError(f"policy {name!r} is a trained agent: give its run directory with --checkpoint RUN_DIR")
+        from .agents.policy import GreedyAgent
+
+        agent = GreedyAgent.from_checkpoint(checkpoint, expect_agent=name)
+        if agent.cfg.scenario != config:
+            raise ValueError(f"{checkpoint} was trained on another scenario than the one asked for; "
+                             "pass the same --set overrides as in training")
+        return agent
     if name in SCRIPTED_POLICIES:
         return SCRIPTED_POLICIES[name]
     if name in PLANNERS:
         planner = make_planner(name, config)
         return lambda obs, infos, rng: planner.batch(obs, infos)
-    raise ValueError(f"unknown policy {name!r}; choose from {sorted(SCRIPTED_POLICIES) + sorted(PLANNERS)}")
+    raise ValueError(f"unknown policy {name!r}; choose from "
+                     f"{sorted(SCRIPTED_POLICIES) + sorted(PLANNERS) + sorted(AGENTS)}")
 
 
 def cmd_evaluate(args: argparse.Namespace) -> int:
@@ -86,7 +98,9 @@ def cmd_evaluate(args: argparse.Namespace) -> int:
 
     config = parse_overrides(args.set)
     names = [n.strip() for n in args.policy.split(",") if n.strip()]
-    policies = {name: policy_by_name(name, config) for name in names}  # unknown names fail before any run
+    if args.checkpoint and len(names) != 1:
+        raise ValueError("--checkpoint goes with exactly one --policy (the agent it holds)")
+    policies = {name: policy_by_name(name, config, args.checkpoint) for name in names}  # fail before any run
     results = [run_episodes(policy, args.episodes, seed=args.seed, num_envs=args.num_envs, config=config,
                             policy_name=name) for name, policy in policies.items()]
     print(format_table(results))
@@ -96,6 +110,54 @@ def cmd_evaluate(args: argparse.Namespace) -> int:
         write_json_atomic(Path(args.out), data)
         write_atomic(Path(args.out).with_suffix(".md"), format_table(results) + "\n")
         print(f"wrote {args.out} and {Path(args.out).with_suffix('.md')}")
+    return 0
+
+
+def cmd_train(args: argparse.Namespace) -> int:
+    from .agents import DQNConfig, train
+
+    overrides = {}
+    for pair in args.hp:
+        key, sep, raw = pair.partition("=")
+        if not sep:
+            raise ValueError(f"--hp takes KEY=VALUE, got {pair!r}")
+        overrides[key] = json.loads(raw) if raw[:1] in "[{" else _number_or_text(raw)
+    cfg = DQNConfig.from_dict({"agent": args.agent, "episodes": args.episodes, "seed": args.seed,
+                               "scenario": parse_overrides(args.set), **overrides})
+    started = time.perf_counter()
+    try:
+        log = train(cfg, args.out)
+    except KeyboardInterrupt as stop:
+        print(f"\nadvdrive: {stop or 'interrupted'}", file=sys.stderr)
+        return 130
+    seconds = time.perf_counter() - started
+    last = log[-50:]
+    print(f"{cfg.agent}: {len(log)} episodes, {log[-1]['env_steps']:,} env steps; last 50 episodes: "
+          f"collision {sum(r['outcome'] == 'collision' for r in last) / len(last):.0%}, "
+          f"success {sum(r['outcome'] == 'success' for r in last) / len(last):.0%}; {seconds:.0f} s this call")
+    print(f"wrote {args.out}/episodes.csv and {args.out}/checkpoint/")
+    return 0
+
+
+def _number_or_text(raw: str):
+    for kind in (int, float):
+        try:
+            return kind(raw)
+        except ValueError:
+            pass
+    return raw
+
+
+def cmd_reproduce(args: argparse.Namespace) -> int:
+    from .experiment import reproduce
+
+    table = reproduce(full=args.full, seeds=list(range(args.seeds)), out_dir=args.out, runs_dir=args.runs,
+                      workers=args.workers, human_records=args.human, scenario=parse_overrides(args.set))
+    from .experiment import table1_markdown
+
+    print(table1_markdown(table))
+    print(f"wrote {args.out}/table1.md (.csv, .json), {args.out}/figure2.png (.csv) in "
+          f"{table['wall_s']['total'] / 60:.1f} min (training {table['wall_s']['train'] / 60:.1f} min)")
     return 0
 
 
@@ -124,7 +186,33 @@ def build_parser() -> argparse.ArgumentParser:
     ev.add_argument("--num-envs", type=_positive_int, default=64)
     ev.add_argument("--set", action="append", default=[], metavar="KEY=VALUE", help="override a ScenarioConfig field")
     ev.add_argument("--out", help="write the results (rates, intervals, config, seeds, per-episode) as JSON")
+    ev.add_argument("--checkpoint", metavar="RUN_DIR", help="the training run of an agent policy "
+                    "(primitive, ours-p1, ours-p3): its directory or model.safetensors")
     ev.set_defaults(func=cmd_evaluate)
+
+    from .agents import AGENTS
+
+    tr = sub.add_parser("train", help="train a DQN agent (resumes when RUN_DIR holds a checkpoint)")
+    tr.add_argument("--agent", required=True, choices=list(AGENTS))
+    tr.add_argument("--episodes", type=_positive_int, default=10_000)
+    tr.add_argument("--seed", type=int, default=0)
+    tr.add_argument("--out", required=True, metavar="RUN_DIR")
+    tr.add_argument("--hp", action="append", default=[], metavar="KEY=VALUE",
+                    help="override a DQNConfig field, e.g. --hp batch_size=64 (see docs/agents.md)")
+    tr.add_argument("--set", action="append", default=[], metavar="KEY=VALUE", help="override a ScenarioConfig field")
+    tr.set_defaults(func=cmd_train)
+
+    rp = sub.add_parser("reproduce", help="the paper's experiment: train the agents, test them and the planners, "
+                        "write Table 1 and Figure 2")
+    rp.add_argument("--full", action="store_true",
+                    help="the paper's protocol: 10,000 training episodes per agent, 1,000 test episodes per method")
+    rp.add_argument("--seeds", type=_positive_int, default=1, help="training seeds per agent")
+    rp.add_argument("--out", default="results")
+    rp.add_argument("--runs", default="runs", help="where training runs live (resumed when rerun)")
+    rp.add_argument("--workers", type=_positive_int, help="training runs at a time (default: the cores)")
+    rp.add_argument("--human", default="results/human/sessions.jsonl", help="recorded human sessions, if any")
+    rp.add_argument("--set", action="append", default=[], metavar="KEY=VALUE", help="override a ScenarioConfig field")
+    rp.set_defaults(func=cmd_reproduce)
     return parser
 
 

@@ -78,6 +78,8 @@ class EvaluationResult:
     mean_speed_ci: tuple[float, float]
     mean_length_steps: float
     mean_return: float
+    # share of decisions that chose each action, for agents with options ({"accelerate": 0.1, ..., "p1": 0.6})
+    chosen_actions: dict[str, float] | None = None
     config: dict[str, Any] = field(default_factory=dict)
     per_episode: dict[str, list] = field(default_factory=dict)
 
@@ -95,7 +97,10 @@ def run_episodes(
     policy_name: str = "policy",
     progress: bool = True,
 ) -> EvaluationResult:
-    """Run ``episodes`` test episodes of ``policy`` and summarise them."""
+    """Run ``episodes`` test episodes of ``policy`` and summarise them.
+
+    A policy with ``action_names`` and ``last_chosen`` (an agent with options, see
+    :class:`advdrive.agents.policy.GreedyAgent`) also gets the share of each chosen action."""
     if episodes < 1:
         raise ValueError(f"episodes must be >= 1, got {episodes}")
     config = config or ScenarioConfig()
@@ -112,10 +117,14 @@ def run_episodes(
     steps = np.zeros(num_envs, dtype=np.int64)
     starting = np.zeros(num_envs, dtype=bool)  # this step is the autoreset of a finished episode
     record: dict[str, list] = {"env": [], "outcome": [], "length": [], "mean_speed_kmh": [], "return": []}
+    names = getattr(policy, "action_names", None)
+    chosen = np.zeros(len(names), dtype=np.int64) if names else None
     bar = tqdm(total=episodes, desc=f"{policy_name}", unit="ep", disable=not progress)
     while (done_count < quota).any():
         obs, rewards, terminated, truncated, infos = env.step(policy(obs, infos, rng))
         live = ~starting
+        if chosen is not None:  # autoreset steps ignore the action: not a decision
+            chosen += np.bincount(policy.last_chosen[live & (done_count < quota)], minlength=len(chosen))
         speed_sum[live] += infos["speed_kmh"][live]
         ret[live] += rewards[live]
         steps[live] += 1
@@ -135,11 +144,12 @@ def run_episodes(
             bar.set_postfix(collision=f"{collided:.1%}", refresh=False)
     bar.close()
     env.close()
-    return summarise(record, policy_name, seed, num_envs, config)
+    shares = None if chosen is None else {n: float(c / max(chosen.sum(), 1)) for n, c in zip(names, chosen)}
+    return summarise(record, policy_name, seed, num_envs, config, shares)
 
 
 def summarise(record: dict[str, list], policy: str, seed: int, num_envs: int,
-              config: ScenarioConfig) -> EvaluationResult:
+              config: ScenarioConfig, chosen_actions: dict[str, float] | None = None) -> EvaluationResult:
     n = len(record["outcome"])
     speeds = np.array(record["mean_speed_kmh"])
     sem = speeds.std(ddof=1) / math.sqrt(n) if n > 1 else math.nan
@@ -152,6 +162,7 @@ def summarise(record: dict[str, list], policy: str, seed: int, num_envs: int,
         mean_speed_ci=(mean_speed - 1.96 * sem, mean_speed + 1.96 * sem),
         mean_length_steps=float(np.mean(record["length"])),
         mean_return=float(np.mean(record["return"])),
+        chosen_actions=chosen_actions,
         config=config.to_dict(),
         per_episode=record,
     )
@@ -171,4 +182,8 @@ def format_table(results: list[EvaluationResult]) -> str:
     lines.append("| mean length (steps) | " + " | ".join(f"{r.mean_length_steps:.0f}" for r in results) + " |")
     lines.append("| mean return | " + " | ".join(f"{r.mean_return:.2f}" for r in results) + " |")
     lines.append("| episodes | " + " | ".join(str(r.episodes) for r in results) + " |")
+    if any(r.chosen_actions for r in results):
+        lines.append("| chosen actions | " + " | ".join(
+            ", ".join(f"{k} {100 * v:.1f}%" for k, v in r.chosen_actions.items()) if r.chosen_actions else ""
+            for r in results) + " |")
     return "\n".join(lines)

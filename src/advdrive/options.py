@@ -109,6 +109,11 @@ class VectorSingleStepOptions(VectorWrapper):
         self._obs, self._infos = obs, infos
         return obs, rewards, terminated, truncated, infos
 
+    def set_state(self, state: dict[str, np.ndarray]):
+        """The env's ``set_state``, remembering the restored state for the planners."""
+        self._obs, self._infos = self.env.set_state(state)
+        return self._obs, self._infos
+
     def __getattr__(self, name: str) -> Any:  # reach the env's sim / config like Wrapper does
         if name.startswith("_"):
             raise AttributeError(name)

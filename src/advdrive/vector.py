@@ -105,6 +105,18 @@ class AdversaryLaneChangeVectorEnv(VectorEnv):
         obs = res.obs.reshape(self.observation_space.shape)
         return obs, res.reward, res.terminated, res.truncated, self._infos(res)
 
+    def get_state(self) -> dict[str, np.ndarray]:
+        """A copy of every env's simulator state, RNG streams included (for exact resume)."""
+        return self.sim.state_arrays()
+
+    def set_state(self, state: dict[str, np.ndarray]):
+        """Restore a :meth:`get_state` snapshot; returns that moment's observations and infos
+        (rewards and outcomes as at a reset). The envs then continue exactly as they would have."""
+        self.sim.load_state_arrays(state)
+        self._stream_seeded = True
+        res = self.sim.observe()
+        return res.obs.reshape(self.observation_space.shape), self._infos(res)
+
     def render(self):
         if self.render_mode is None:
             logger.warn("render() called with render_mode=None")

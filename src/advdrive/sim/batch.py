@@ -125,6 +125,20 @@ class TrafficBatch:
             )
         return StepResult(*self._buffers)
 
+    # ---- snapshots (checkpoints) -------------------------------------------------------
+    def state_arrays(self) -> dict[str, np.ndarray]:
+        """Copies of everything that determines the future of every env (RNG streams included)."""
+        return {"sim.vehicles": self.vehicles.copy(), "sim.counters": self.counters.copy(),
+                "sim.streams": self.streams.copy(), "sim.order": self.order.copy()}
+
+    def load_state_arrays(self, arrays: dict[str, np.ndarray]) -> None:
+        for name, target in (("sim.vehicles", self.vehicles), ("sim.counters", self.counters),
+                             ("sim.streams", self.streams), ("sim.order", self.order)):
+            value = np.asarray(arrays[name])
+            if value.shape != target.shape or value.dtype != target.dtype:
+                raise ValueError(f"{name}: saved {value.dtype}{value.shape}, this batch has {target.dtype}{target.shape}")
+            target[...] = value
+
     # ---- hand-built scenes -------------------------------------------------------------
     def load_scene(self, e: int, scene: Scene) -> None:
         """Replace env e's traffic by ``scene``; slots the scene does not fill are absent."""

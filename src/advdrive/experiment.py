@@ -1,0 +1,255 @@
+"""The paper's experiment end to end (``advdrive reproduce``): train the agents, test them and the
+planners on held-out seeds, and write Table 1 and Figure 2 with our figures beside the paper's.
+
+Runs live in ``runs_dir/<budget>/<agent>-seed<S>/`` and resume when rerun, so an interrupted
+reproduce picks up where it stopped and a finished one only re-evaluates.
+"""
+
+from __future__ import annotations
+
+import csv
+import io
+import json
+import os
+import time
+from concurrent.futures import ProcessPoolExecutor
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from .agents.checkpoint import write_text_atomic
+from .agents.dqn import AGENTS, DQNConfig, read_log, train
+from .config import ScenarioConfig
+from .evaluation import EvaluationResult, Rate, run_episodes
+
+# Table 1 of the paper: collision %, success %, average speed (km/h)
+PAPER_TABLE1: dict[str, tuple[float, float, float]] = {
+    "ours-p1": (2.1, 85.0, 54.7), "ours-p3": (2.4, 81.3, 51.5), "primitive": (6.0, 70.1, 57.6),
+    "human": (16.0, 79.2, 48.0), "p1": (14.2, 69.4, 55.2), "p2": (11.6, 69.6, 54.1), "p3": (9.9, 71.7, 58.0),
+}
+METHOD_ORDER = ("ours-p1", "ours-p3", "primitive", "human", "p1", "p2", "p3")
+TEST_SEED = 10_000  # test env seeds 10,000 + i; training envs use 1,000,000 + ... (agents.dqn)
+
+
+@dataclass(frozen=True)
+class Budget:
+    """How much to train and test. ``quick`` finishes in under 20 minutes on 2 cores and already
+    separates the learning curves; ``full`` is the paper's protocol."""
+
+    name: str
+    train_episodes: int
+    test_episodes: int
+
+    @classmethod
+    def named(cls, full: bool) -> Budget:
+        return cls("full", 10_000, 1_000) if full else cls("quick", 3_000, 500)
+
+
+def run_dir_of(runs_dir: Path, budget: Budget, agent: str, seed: int) -> Path:
+    return Path(runs_dir) / budget.name / f"{agent}-seed{seed}"
+
+
+def _train_job(args: tuple[dict, str]) -> str:
+    cfg_dict, run_dir = args
+    os.environ.setdefault("NUMBA_NUM_THREADS", "1")
+    train(DQNConfig.from_dict(cfg_dict), run_dir, progress=False)
+    return run_dir
+
+
+def train_agents(agents: list[str], budget: Budget, seeds: list[int], runs_dir: Path, scenario: ScenarioConfig,
+                 workers: int, progress: bool = True) -> dict[tuple[str, int], Path]:
+    """Train every (agent, seed), ``workers`` at a time (each on one core); resumes finished work."""
+    jobs = {(a, s): run_dir_of(runs_dir, budget, a, s) for a in agents for s in seeds}
+    cfgs = {k: DQNConfig(agent=k[0], seed=k[1], episodes=budget.train_episodes, scenario=scenario) for k in jobs}
+    if workers <= 1 or len(jobs) == 1:
+        for key, run_dir in jobs.items():
+            train(cfgs[key], run_dir, progress=progress)
+        return jobs
+    from tqdm.auto import tqdm
+
+    with ProcessPoolExecutor(max_workers=workers) as pool:
+        futures = pool.map(_train_job, [(cfgs[k].to_dict(), str(d)) for k, d in jobs.items()])
+        for _ in tqdm(futures, total=len(jobs), desc="training runs", unit="run", disable=not progress):
+            pass
+    return jobs
+
+
+def evaluate_methods(methods: list[str], run_dirs: dict[tuple[str, int], Path], episodes: int,
+                     scenario: ScenarioConfig, progress: bool = True) -> dict[str, list[EvaluationResult]]:
+    """Greedy test episodes of each method on the same held-out seeds (one result per seed for agents)."""
+    from .agents.policy import GreedyAgent
+    from .planners import make_planner
+
+    out: dict[str, list[EvaluationResult]] = {}
+    for method in methods:
+        if method in AGENTS:
+            dirs = [d for (a, _), d in sorted(run_dirs.items()) if a == method]
+            policies = [GreedyAgent.from_checkpoint(d, expect_agent=method) for d in dirs]
+        else:
+            planner = make_planner(method, scenario)
+            policies = [lambda obs, infos, rng, p=planner: p.batch(obs, infos)]
+        out[method] = [run_episodes(p, episodes, seed=TEST_SEED, num_envs=min(64, episodes), config=scenario,
+                                    policy_name=method, progress=progress) for p in policies]
+    return out
+
+
+# ---- Table 1 -----------------------------------------------------------------------------
+def pooled(results: list[EvaluationResult]) -> dict[str, Any]:
+    """One method's figures over all its test episodes (all seeds pooled) with 95% intervals."""
+    outcomes = [o for r in results for o in r.per_episode["outcome"]]
+    speeds = np.array([v for r in results for v in r.per_episode["mean_speed_kmh"]])
+    n = len(outcomes)
+    sem = speeds.std(ddof=1) / np.sqrt(n) if n > 1 else float("nan")
+    row = {"episodes": n, "seeds": len(results)}
+    for key, outcome in (("collision", "collision"), ("success", "success")):
+        rate = Rate.of(outcomes.count(outcome), n)
+        row[key] = {"rate": 100 * rate.rate, "low": 100 * rate.low, "high": 100 * rate.high}
+    mean = float(speeds.mean())
+    row["speed"] = {"rate": mean, "low": mean - 1.96 * sem, "high": mean + 1.96 * sem}
+    shares = [r.chosen_actions for r in results if r.chosen_actions]
+    if shares:
+        row["chosen_actions"] = {k: float(np.mean([s[k] for s in shares])) for k in shares[0]}
+    return row
+
+
+def table1(evals: dict[str, list[EvaluationResult]], human: dict[str, Any] | None, budget: Budget) -> dict[str, Any]:
+    rows = {m: pooled(evals[m]) for m in METHOD_ORDER if m in evals}
+    if human is not None:
+        rows["human"] = human
+    return {"budget": budget.name, "train_episodes": budget.train_episodes, "test_episodes": budget.test_episodes,
+            "test_seed": TEST_SEED, "methods": {m: rows[m] for m in METHOD_ORDER if m in rows},
+            "paper": {m: dict(zip(("collision", "success", "speed"), v)) for m, v in PAPER_TABLE1.items()}}
+
+
+def table1_markdown(table: dict[str, Any]) -> str:
+    def cell(x: dict) -> str:
+        return f"{x['rate']:.1f} [{x['low']:.1f}, {x['high']:.1f}]"
+
+    lines = [f"Table 1 ({table['budget']} budget: {table['train_episodes']:,} training episodes per agent, "
+             f"{table['test_episodes']:,} test episodes per method and seed, test seeds from {table['test_seed']}). "
+             "Ours: value [95% interval]; paper in parentheses.", "",
+             "| method | collision % | success % | avg. speed km/h | test episodes | chosen actions |",
+             "|---|---|---|---|---:|---|"]
+    for method in METHOD_ORDER:
+        paper = table["paper"][method]
+        row = table["methods"].get(method)
+        if row is None:
+            lines.append(f"| {method} | — ({paper['collision']}) | — ({paper['success']}) | — ({paper['speed']}) | 0 "
+                         "| no records |")
+            continue
+        shares = ", ".join(f"{k} {100 * v:.0f}%" for k, v in row.get("chosen_actions", {}).items())
+        lines.append(f"| {method} | {cell(row['collision'])} ({paper['collision']}) | {cell(row['success'])} "
+                     f"({paper['success']}) | {cell(row['speed'])} ({paper['speed']}) | {row['episodes']:,} | {shares} |")
+    return "\n".join(lines) + "\n"
+
+
+def table1_csv(table: dict[str, Any]) -> str:
+    buf = io.StringIO()
+    w = csv.writer(buf)
+    w.writerow(["method", "metric", "ours", "low95", "high95", "paper", "test_episodes"])
+    for method, row in table["methods"].items():
+        for metric in ("collision", "success", "speed"):
+            x = row[metric]
+            w.writerow([method, metric, f"{x['rate']:.4f}", f"{x['low']:.4f}", f"{x['high']:.4f}",
+                        table["paper"][method][metric], row["episodes"]])
+    return buf.getvalue()
+
+
+# ---- Figure 2 ----------------------------------------------------------------------------
+def learning_curves(run_dirs: dict[tuple[str, int], Path], block: int = 50) -> list[dict[str, Any]]:
+    """Per agent and seed, per block of 50 training episodes: collision rate and mean reward."""
+    rows = []
+    for (agent, seed), run_dir in sorted(run_dirs.items()):
+        log = read_log(run_dir)
+        for b in range(len(log) // block):
+            chunk = log[b * block:(b + 1) * block]
+            rows.append({"agent": agent, "seed": seed, "block": b + 1, "episodes": (b + 1) * block,
+                         "collision_rate": sum(r["outcome"] == "collision" for r in chunk) / block,
+                         "mean_reward": float(np.mean([r["return"] for r in chunk])),
+                         "planner_fraction": float(np.mean([r["planner_fraction"] for r in chunk]))})
+    return rows
+
+
+def figure2(curves: list[dict[str, Any]], path: Path, budget: Budget) -> None:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, axes = plt.subplots(1, 2, figsize=(11, 4), constrained_layout=True)
+    styles = {"ours-p1": ("tab:blue", "-"), "primitive": ("tab:red", "-"), "ours-p3": ("tab:green", ":")}
+    for agent in ("ours-p1", "primitive", "ours-p3"):
+        mine = [c for c in curves if c["agent"] == agent]
+        if not mine:
+            continue
+        blocks = sorted({c["block"] for c in mine})
+        for ax, key in zip(axes, ("collision_rate", "mean_reward")):
+            per_block = [[c[key] for c in mine if c["block"] == b] for b in blocks]
+            mean = np.array([np.mean(v) for v in per_block])
+            colour, style = styles[agent]
+            ax.plot(blocks, mean, style, color=colour, lw=1.2, label=agent)
+            if max(len(v) for v in per_block) > 1:
+                ax.fill_between(blocks, [min(v) for v in per_block], [max(v) for v in per_block],
+                                color=colour, alpha=0.15, lw=0)
+    axes[0].set(xlabel="training episodes / 50", ylabel="collision rate in the past 50 episodes",
+                title="Collision rate")
+    axes[1].set(xlabel="training episodes / 50", ylabel="mean reward in the past 50 episodes", title="Reward")
+    for ax in axes:
+        ax.grid(alpha=0.3)
+        ax.legend()
+    fig.suptitle(f"Learning curves ({budget.name} budget; the paper's Figure 2)")
+    tmp = path.with_name(f".{path.name}.tmp.png")
+    fig.savefig(tmp, dpi=120)
+    plt.close(fig)
+    os.replace(tmp, path)
+
+
+def curves_csv(curves: list[dict[str, Any]]) -> str:
+    buf = io.StringIO()
+    fields = ["agent", "seed", "block", "episodes", "collision_rate", "mean_reward", "planner_fraction"]
+    w = csv.DictWriter(buf, fieldnames=fields)
+    w.writeheader()
+    w.writerows(curves)
+    return buf.getvalue()
+
+
+# ---- the whole job -----------------------------------------------------------------------
+def reproduce(*, full: bool = False, seeds: list[int] | None = None, out_dir: str | Path = "results",
+              runs_dir: str | Path = "runs", workers: int | None = None, budget: Budget | None = None,
+              human_records: str | Path | None = None, scenario: ScenarioConfig | None = None,
+              progress: bool = True) -> dict[str, Any]:
+    """Train the three agents, test them and P1-P3, write Table 1 and Figure 2 under ``out_dir``."""
+    started = time.monotonic()
+    budget = budget or Budget.named(full)
+    seeds = seeds or [0]
+    scenario = scenario or ScenarioConfig()
+    out_dir = Path(out_dir)
+    workers = workers or min(len(AGENTS) * len(seeds), os.cpu_count() or 1)
+    run_dirs = train_agents(list(AGENTS), budget, seeds, Path(runs_dir), scenario, workers, progress)
+    trained = time.monotonic()
+    evals = evaluate_methods(list(AGENTS) + ["p1", "p2", "p3"], run_dirs, budget.test_episodes, scenario, progress)
+    human = _human_row(human_records)
+    table = table1(evals, human, budget)
+    table["wall_s"] = {"train": trained - started, "evaluate": time.monotonic() - trained}
+    curves = learning_curves(run_dirs)
+    out_dir.mkdir(parents=True, exist_ok=True)
+    write_text_atomic(out_dir / "table1.md", table1_markdown(table))
+    write_text_atomic(out_dir / "table1.csv", table1_csv(table))
+    write_text_atomic(out_dir / "table1.json", json.dumps(table, indent=2))
+    write_text_atomic(out_dir / "figure2.csv", curves_csv(curves))
+    figure2(curves, out_dir / "figure2.png", budget)
+    table["wall_s"]["total"] = time.monotonic() - started
+    return table
+
+
+def _human_row(path: str | Path | None) -> dict[str, Any] | None:
+    """The human column, from recorded sessions (``advdrive play``) when there are any."""
+    if path is None or not Path(path).exists():
+        return None
+    try:
+        from .human import human_index_row
+    except ImportError:  # the human harness is not part of this build
+        return None
+    return human_index_row(path)
