@@ -13,7 +13,7 @@ $(STAMP): pyproject.toml
 	touch $(STAMP)
 
 run: $(STAMP)
-	$(BIN)/advdrive simulate
+	$(BIN)/advdrive reproduce
 
 test: $(STAMP)
 	$(BIN)/python -m pytest -q

@@ -64,7 +64,7 @@ def update_flops(cfg: DQNConfig) -> float:
     """Multiply-adds x 2 of one update: online forward, target forward, backward (about twice a
     forward, the first layer's input gradient skipped)."""
     sizes = [int(np.prod(cfg.scenario.grid_shape)), *cfg.hidden_sizes, cfg.n_actions]
-    forward = sum(2 * cfg.batch_size * a * b for a, b in zip(sizes, sizes[1:]))
+    forward = sum(2 * cfg.batch_size * a * b for a, b in zip(sizes, sizes[1:], strict=False))
     first = 2 * cfg.batch_size * sizes[0] * sizes[1]
     return forward + forward + (2 * forward - first)
 
@@ -107,8 +107,9 @@ def main() -> None:
     args = parser.parse_args()
     steps = 1500 if args.quick else args.steps
     tmp = Path("/tmp/advdrive-train-bench")
-    print(f"training throughput, {time.strftime('%Y-%m-%d %H:%M UTC', time.gmtime())}, {platform.processor() or 'cpu'}, "
-          f"torch {torch.__version__}, timed {steps:,} env steps after {DQNConfig().learning_starts:,} learning starts")
+    print(f"training throughput, {time.strftime('%Y-%m-%d %H:%M UTC', time.gmtime())}, "
+          f"{platform.processor() or 'cpu'}, torch {torch.__version__}, timed {steps:,} env steps "
+          f"after {DQNConfig().learning_starts:,} learning starts")
     results: dict = {"steps": steps, "rows": []}
     for label, freq in (("one update per 4 env steps (our default)", 4), ("one update per env step", 1)):
         sb3 = sb3_steps_per_s(DQNConfig(train_frequency=freq), steps)

@@ -1,5 +1,6 @@
 """Checkpoints load with no code execution, and a bad file says what is wrong."""
 
+import json
 import pickle
 
 import pytest
@@ -22,7 +23,7 @@ def test_round_trip_keeps_weights_and_config(tmp_path):
     path, net, cfg = _saved(tmp_path)
     loaded, loaded_cfg = load_model(path)
     assert loaded_cfg == cfg
-    for (k, a), b in zip(net.state_dict().items(), loaded.state_dict().values()):
+    for (k, a), b in zip(net.state_dict().items(), loaded.state_dict().values(), strict=False):
         assert torch.equal(a, b), k
     assert load_model(tmp_path)[1] == cfg  # a directory holding the file works too
 
@@ -61,7 +62,8 @@ def test_a_foreign_safetensors_file_is_named_as_such(tmp_path):
 def test_weights_that_do_not_fit_the_config_are_refused(tmp_path):
     path, _, cfg = _saved(tmp_path)
     wrong = q_network(500, cfg.n_actions, (16, 9))
-    save_file(wrong.state_dict(), str(path), metadata={"format": "advdrive-dqn-1", "config": __import__("json").dumps(cfg.to_dict())})
+    metadata = {"format": "advdrive-dqn-1", "config": json.dumps(cfg.to_dict())}
+    save_file(wrong.state_dict(), str(path), metadata=metadata)
     with pytest.raises(CheckpointError, match="do not fit"):
         load_model(path)
 

@@ -52,7 +52,7 @@ def test_epsilon_falls_linearly_from_0_1_to_0_02_then_stays():
     assert epsilon_at(100, cfg) == pytest.approx(0.02)
     assert epsilon_at(999, cfg) == pytest.approx(0.02)
     values = [epsilon_at(e, cfg) for e in range(200)]
-    assert all(a >= b for a, b in zip(values, values[1:]))
+    assert all(a >= b for a, b in zip(values, values[1:], strict=False))
 
 
 def test_target_network_copies_the_online_network_every_target_update_steps(tmp_path):
@@ -64,7 +64,7 @@ def test_target_network_copies_the_online_network_every_target_update_steps(tmp_
 
     def same():
         return all(torch.equal(a, b) for a, b in zip(trainer.q_net.state_dict().values(),
-                                                     trainer.target_net.state_dict().values()))
+                                                     trainer.target_net.state_dict().values(), strict=False))
 
     syncs = 0
     for _ in range(60):
@@ -111,5 +111,5 @@ def test_replay_samples_only_real_consecutive_transitions(n_envs, capacity, step
     t, e = (obs // 1000).astype(int), (obs % 1000).astype(int)
     np.testing.assert_array_equal(nxt, obs + 1000.0)
     np.testing.assert_array_equal(batch["rewards"].numpy(), t)
-    assert all(valid_flags[(ti, ei)] for ti, ei in zip(t, e))
+    assert all(valid_flags[(ti, ei)] for ti, ei in zip(t, e, strict=False))
     assert t.min() >= steps - (buf.rows - 1), "sampled a transition older than the capacity"

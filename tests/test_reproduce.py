@@ -34,8 +34,12 @@ def test_table1_files_hold_every_method_beside_the_paper(tiny):
         assert 0.0 <= row["collision"]["low"] <= row["collision"]["rate"] <= row["collision"]["high"] <= 100.0
     assert "p1" in data["methods"]["ours-p1"]["chosen_actions"]
     rows = list(csv.DictReader(open(out / "table1.csv")))
-    assert len(rows) == 6 * 3
-    assert {r["metric"] for r in rows} == {"collision", "success", "speed"}
+    assert len(rows) == 6 * 5
+    assert {r["metric"] for r in rows} == {"collision", "success", "speed", "safety", "timeout"}
+    for row in data["methods"].values():  # the four outcomes cover every episode
+        assert sum(row[o]["rate"] for o in ("collision", "success", "safety", "timeout")) == pytest.approx(100.0)
+    evaluations = json.loads((out / "evaluations.json").read_text())
+    assert len(evaluations["ours-p1"][0]["per_episode"]["outcome"]) == 20
 
 
 def test_figure2_png_and_curve_csv(tiny):

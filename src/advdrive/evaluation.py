@@ -144,7 +144,9 @@ def run_episodes(
             bar.set_postfix(collision=f"{collided:.1%}", refresh=False)
     bar.close()
     env.close()
-    shares = None if chosen is None else {n: float(c / max(chosen.sum(), 1)) for n, c in zip(names, chosen)}
+    shares = None
+    if chosen is not None:
+        shares = {n: float(c / max(chosen.sum(), 1)) for n, c in zip(names, chosen, strict=True)}
     return summarise(record, policy_name, seed, num_envs, config, shares)
 
 

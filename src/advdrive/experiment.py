@@ -22,7 +22,7 @@ import numpy as np
 from .agents.checkpoint import write_text_atomic
 from .agents.dqn import AGENTS, DQNConfig, read_log, train
 from .config import ScenarioConfig
-from .evaluation import EvaluationResult, Rate, run_episodes
+from .evaluation import OUTCOMES, EvaluationResult, Rate, run_episodes
 
 # Table 1 of the paper: collision %, success %, average speed (km/h)
 PAPER_TABLE1: dict[str, tuple[float, float, float]] = {
@@ -103,9 +103,9 @@ def pooled(results: list[EvaluationResult]) -> dict[str, Any]:
     n = len(outcomes)
     sem = speeds.std(ddof=1) / np.sqrt(n) if n > 1 else float("nan")
     row = {"episodes": n, "seeds": len(results)}
-    for key, outcome in (("collision", "collision"), ("success", "success")):
+    for outcome in OUTCOMES:
         rate = Rate.of(outcomes.count(outcome), n)
-        row[key] = {"rate": 100 * rate.rate, "low": 100 * rate.low, "high": 100 * rate.high}
+        row[outcome] = {"rate": 100 * rate.rate, "low": 100 * rate.low, "high": 100 * rate.high}
     mean = float(speeds.mean())
     row["speed"] = {"rate": mean, "low": mean - 1.96 * sem, "high": mean + 1.96 * sem}
     shares = [r.chosen_actions for r in results if r.chosen_actions]
@@ -120,7 +120,7 @@ def table1(evals: dict[str, list[EvaluationResult]], human: dict[str, Any] | Non
         rows["human"] = human
     return {"budget": budget.name, "train_episodes": budget.train_episodes, "test_episodes": budget.test_episodes,
             "test_seed": TEST_SEED, "methods": {m: rows[m] for m in METHOD_ORDER if m in rows},
-            "paper": {m: dict(zip(("collision", "success", "speed"), v)) for m, v in PAPER_TABLE1.items()}}
+            "paper": {m: dict(zip(("collision", "success", "speed"), v, strict=True)) for m, v in PAPER_TABLE1.items()}}
 
 
 def table1_markdown(table: dict[str, Any]) -> str:
@@ -130,18 +130,20 @@ def table1_markdown(table: dict[str, Any]) -> str:
     lines = [f"Table 1 ({table['budget']} budget: {table['train_episodes']:,} training episodes per agent, "
              f"{table['test_episodes']:,} test episodes per method and seed, test seeds from {table['test_seed']}). "
              "Ours: value [95% interval]; paper in parentheses.", "",
-             "| method | collision % | success % | avg. speed km/h | test episodes | chosen actions |",
-             "|---|---|---|---|---:|---|"]
+             "| method | collision % | success % | avg. speed km/h | safety breaking % | timeout % "
+             "| test episodes | chosen actions |",
+             "|---|---|---|---|---|---|---:|---|"]
     for method in METHOD_ORDER:
         paper = table["paper"][method]
         row = table["methods"].get(method)
         if row is None:
-            lines.append(f"| {method} | — ({paper['collision']}) | — ({paper['success']}) | — ({paper['speed']}) | 0 "
-                         "| no records |")
+            lines.append(f"| {method} | — ({paper['collision']}) | — ({paper['success']}) | — ({paper['speed']}) "
+                         "| — | — | 0 | no records |")
             continue
         shares = ", ".join(f"{k} {100 * v:.0f}%" for k, v in row.get("chosen_actions", {}).items())
-        lines.append(f"| {method} | {cell(row['collision'])} ({paper['collision']}) | {cell(row['success'])} "
-                     f"({paper['success']}) | {cell(row['speed'])} ({paper['speed']}) | {row['episodes']:,} | {shares} |")
+        lines.append(f"| {method} | {cell(row['collision'])} ({paper['collision']}) "
+                     f"| {cell(row['success'])} ({paper['success']}) | {cell(row['speed'])} ({paper['speed']}) "
+                     f"| {cell(row['safety'])} | {cell(row['timeout'])} | {row['episodes']:,} | {shares} |")
     return "\n".join(lines) + "\n"
 
 
@@ -150,10 +152,10 @@ def table1_csv(table: dict[str, Any]) -> str:
     w = csv.writer(buf)
     w.writerow(["method", "metric", "ours", "low95", "high95", "paper", "test_episodes"])
     for method, row in table["methods"].items():
-        for metric in ("collision", "success", "speed"):
+        for metric in ("collision", "success", "speed", "safety", "timeout"):
             x = row[metric]
             w.writerow([method, metric, f"{x['rate']:.4f}", f"{x['low']:.4f}", f"{x['high']:.4f}",
-                        table["paper"][method][metric], row["episodes"]])
+                        table["paper"][method].get(metric, ""), row["episodes"]])
     return buf.getvalue()
 
 
@@ -185,11 +187,14 @@ def figure2(curves: list[dict[str, Any]], path: Path, budget: Budget) -> None:
         if not mine:
             continue
         blocks = sorted({c["block"] for c in mine})
-        for ax, key in zip(axes, ("collision_rate", "mean_reward")):
+        for ax, key in zip(axes, ("collision_rate", "mean_reward"), strict=False):
             per_block = [[c[key] for c in mine if c["block"] == b] for b in blocks]
             mean = np.array([np.mean(v) for v in per_block])
             colour, style = styles[agent]
-            ax.plot(blocks, mean, style, color=colour, lw=1.2, label=agent)
+            ax.plot(blocks, mean, style, color=colour, lw=0.8, alpha=0.35)  # raw: one point per 50 episodes
+            k = min(10, len(mean))  # and a running mean over 10 blocks (500 episodes) to read the trend
+            smooth = np.convolve(mean, np.ones(k) / k, mode="valid")
+            ax.plot(blocks[k - 1:], smooth, style, color=colour, lw=2.0, label=f"{agent} (mean of 10 blocks)")
             if max(len(v) for v in per_block) > 1:
                 ax.fill_between(blocks, [min(v) for v in per_block], [max(v) for v in per_block],
                                 color=colour, alpha=0.15, lw=0)
@@ -239,6 +244,8 @@ def reproduce(*, full: bool = False, seeds: list[int] | None = None, out_dir: st
     write_text_atomic(out_dir / "table1.csv", table1_csv(table))
     write_text_atomic(out_dir / "table1.json", json.dumps(table, indent=2))
     write_text_atomic(out_dir / "figure2.csv", curves_csv(curves))
+    write_text_atomic(out_dir / "evaluations.json",  # every test episode, for checking the table
+                      json.dumps({m: [r.to_dict() for r in rs] for m, rs in evals.items()}))
     figure2(curves, out_dir / "figure2.png", budget)
     table["wall_s"]["total"] = time.monotonic() - started
     return table

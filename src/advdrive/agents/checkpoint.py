@@ -103,7 +103,8 @@ def save_training_state(trainer: Trainer) -> None:
                    "episode.length": trainer.ep_length, "episode.planner": trainer.ep_planner,
                    "episode.starting": trainer.starting.astype(np.uint8)})
     counters = {"env_steps": trainer.env_steps, "updates": trainer.updates, "pending_updates": trainer.pending_updates,
-                "rng": trainer.rng.bit_generator.state, "optimizer_groups": trainer.optimizer.state_dict()["param_groups"]}
+                "rng": trainer.rng.bit_generator.state,
+                "optimizer_groups": trainer.optimizer.state_dict()["param_groups"]}
     save_numpy({k: np.ascontiguousarray(v) for k, v in arrays.items()}, str(tmp / STATE_FILE),
                metadata={"format": FORMAT, "config": json.dumps(trainer.cfg.to_dict()),
                          "counters": json.dumps(counters), "log": json.dumps(trainer.log)})

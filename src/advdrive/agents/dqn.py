@@ -290,7 +290,11 @@ class Trainer:
     # -- the loop -------------------------------------------------------------------------
     def run(self) -> list[dict[str, Any]]:
         cfg = self.cfg
-        if not self._ckpt.load_training_state(self):
+        resumed = self._ckpt.load_training_state(self)
+        if resumed and len(self.log) >= cfg.episodes:  # finished before: nothing to do or rewrite
+            self.env.close()
+            return self.log
+        if not resumed:
             self.obs, self.infos = self.env.reset(seed=TRAIN_SEED_BASE + cfg.seed * cfg.num_envs)
             self.replay.start(self.obs.reshape(cfg.num_envs, -1))
         self._ckpt.write_log_csv(self.run_dir, self.log)

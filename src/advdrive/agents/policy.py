@@ -34,8 +34,9 @@ class GreedyAgent:
         return cls(net, cfg)
 
     def q_values(self, obs: np.ndarray) -> np.ndarray:
+        flat = np.ascontiguousarray(obs, dtype=np.float32).reshape(len(obs), -1)
         with torch.inference_mode():
-            return self.q_net(torch.from_numpy(np.ascontiguousarray(obs, dtype=np.float32).reshape(len(obs), -1))).numpy()
+            return self.q_net(torch.from_numpy(flat)).numpy()
 
     def __call__(self, obs: np.ndarray, infos: dict, rng: np.random.Generator | None = None) -> np.ndarray:
         self.last_q = self.q_values(obs)

@@ -136,7 +136,8 @@ class TrafficBatch:
                              ("sim.streams", self.streams), ("sim.order", self.order)):
             value = np.asarray(arrays[name])
             if value.shape != target.shape or value.dtype != target.dtype:
-                raise ValueError(f"{name}: saved {value.dtype}{value.shape}, this batch has {target.dtype}{target.shape}")
+                raise ValueError(f"{name}: saved {value.dtype}{value.shape}, "
+                                 f"this batch has {target.dtype}{target.shape}")
             target[...] = value
 
     # ---- hand-built scenes -------------------------------------------------------------
