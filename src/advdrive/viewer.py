@@ -14,6 +14,11 @@ ego's read-outs and a legend.
   is a translucent blue box, and faint dashed lines with corner ticks show where the
   observation grid ends.
 
+``draw`` takes optional ``extra_lines`` (more read-outs under the panel's own, e.g. the human
+harness's trial, episode and last outcome) and a ``banner`` (one line across the top of the road,
+e.g. "PAUSED"): they are drawn on the same canvas, so rgb_array frames and the window show
+the same thing.
+
 The viewer only reads the state. Its one piece of memory is an odometer that makes the lane
 dashes scroll with the ego's speed (the state is ego-centric, so nothing else moves the road).
 
@@ -24,6 +29,7 @@ dashes scroll with the ego's speed (the state is ego-centric, so nothing else mo
 from __future__ import annotations
 
 import os
+from collections.abc import Sequence
 
 os.environ.setdefault("PYGAME_HIDE_SUPPORT_PROMPT", "1")
 
@@ -75,6 +81,7 @@ PANEL_COLOUR = (26, 29, 36)
 TEXT_COLOUR = (235, 237, 240)
 DIM_TEXT_COLOUR = (150, 156, 166)
 WARN_TEXT_COLOUR = (255, 120, 100)
+BANNER_COLOUR = (12, 14, 18)
 SPEED_BAR_COLOUR = (30, 150, 255)
 
 
@@ -130,8 +137,12 @@ class TopDownViewer:
         return rect
 
     # ---- public API ----------------------------------------------------------------------
-    def draw(self, sim: TrafficBatch, env_index: int, last_action: int | None = None) -> np.ndarray | None:
-        """Draw env ``env_index``: an (H, W, 3) uint8 frame, or None in human mode (shown instead)."""
+    def draw(self, sim: TrafficBatch, env_index: int, last_action: int | None = None,
+             extra_lines: Sequence[str] = (), banner: str | None = None) -> np.ndarray | None:
+        """Draw env ``env_index``: an (H, W, 3) uint8 frame, or None in human mode (shown instead).
+
+        ``extra_lines`` are printed in the side panel below its read-outs (the legend gives way
+        when they need its room); ``banner`` is one line over the middle of the road."""
         if not 0 <= env_index < sim.n_envs:
             raise IndexError(f"env_index must be in [0, {sim.n_envs - 1}], got {env_index}")
         vehicles, counters = sim.vehicles[env_index], sim.counters[env_index]
@@ -144,7 +155,9 @@ class TopDownViewer:
             if vehicles[PRESENT, k] != 0.0:
                 self._draw_vehicle(canvas, vehicles, k)
         self._draw_vehicle(canvas, vehicles, EGO)
-        self._draw_panel(canvas, vehicles, counters, last_action)
+        self._draw_panel(canvas, vehicles, counters, last_action, extra_lines)
+        if banner:
+            self._draw_banner(canvas, banner)
         if not self.human:
             return self._frame(canvas)
         self._show(canvas)
@@ -245,7 +258,7 @@ class TopDownViewer:
 
     # ---- side panel ----------------------------------------------------------------------
     def _draw_panel(self, canvas: pygame.Surface, vehicles: np.ndarray, counters: np.ndarray,
-                    last_action: int | None) -> None:
+                    last_action: int | None, extra_lines: Sequence[str] = ()) -> None:
         cfg = self.config
         left = self.scene_w_px
         canvas.fill(PANEL_COLOUR, pygame.Rect(left, 0, PANEL_W_PX, self.height_px))
@@ -267,7 +280,23 @@ class TopDownViewer:
         y = self._text(canvas, action, x, y + 2, 30)
         if counters[PENDING_RESET]:
             y = self._text(canvas, "episode over", x, y + 12, 30, WARN_TEXT_COLOUR)
-        self._draw_legend(canvas, x, self.height_px - 180)
+        if extra_lines:
+            y += 10
+            for line in extra_lines:
+                y = self._text(canvas, line, x, y + 2, 22)
+        legend_top = self.height_px - 180
+        if not extra_lines or y < legend_top:  # extra read-outs matter more than the legend
+            self._draw_legend(canvas, x, legend_top)
+
+    def _draw_banner(self, canvas: pygame.Surface, text: str) -> None:
+        """One line of large text on a dark band near the top of the road (far ahead: the near traffic stays seen)."""
+        surf = self._fonts[30].render(text, True, TEXT_COLOUR)
+        if surf.get_width() > self.scene_w_px - 16:  # the road is narrow: long messages get the small font
+            surf = self._fonts[22].render(text, True, TEXT_COLOUR)
+        band = pygame.Rect(0, 0, min(self.scene_w_px, surf.get_width() + 24), surf.get_height() + 16)
+        band.midtop = (self.scene_w_px // 2, 16)
+        canvas.fill(BANNER_COLOUR, band)
+        canvas.blit(surf, surf.get_rect(center=band.center))
 
     def _draw_speed_bar(self, canvas: pygame.Surface, x: int, y: int, fraction: float) -> int:
         width = PANEL_W_PX - 28

@@ -124,6 +124,12 @@ def load_training_state(trainer: Trainer) -> bool:
                      None)
     if state_dir is None:
         return False
+    restore(trainer, state_dir)
+    return True
+
+
+def restore(trainer: Trainer, state_dir: Path) -> None:
+    """Put ``trainer`` in the state saved in ``state_dir`` (any run with the same network and envs)."""
     model, _ = _read(state_dir / MODEL_FILE, "pt")
     arrays, metadata = _read(state_dir / STATE_FILE, "numpy")
     trainer.q_net.load_state_dict(model)
@@ -140,7 +146,6 @@ def load_training_state(trainer: Trainer) -> bool:
     trainer.pending_updates = counters["pending_updates"]
     trainer.rng.bit_generator.state = counters["rng"]
     trainer.log = json.loads(metadata["log"])
-    return True
 
 
 def _optimizer_arrays(optimizer: torch.optim.Optimizer) -> dict[str, np.ndarray]:

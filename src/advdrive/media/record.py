@@ -1,0 +1,101 @@
+"""``advdrive record``: episodes of a policy as an MP4 or GIF, drawn by the window's viewer.
+
+Frames: every episode contributes the state after its reset and the state after each of its
+steps (so ``steps + 1`` frames), thinned to every ``every``-th state with the last state always
+kept (it shows how the episode ended). Real time by default: one 16 ms step per frame is
+62.5 fps (``1 / (dt_s * every)``). A GIF stores frame durations in whole 10 ms, and browsers
+slow down frames shorter than 20 ms, so GIFs default to every 5th state (80 ms, 12.5 fps).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import imageio.v2 as imageio
+
+from ..config import ScenarioConfig
+from .rollout import Painter, Policy, run_traces
+
+FORMATS = (".mp4", ".gif")
+GIF_EVERY = 5
+
+
+@dataclass
+class Recording:
+    path: Path
+    frames: int
+    fps: float
+    every: int
+    frame_shape: tuple[int, int, int]
+    episodes: list[dict] = field(default_factory=list)  # seed, episode, outcome, steps of each
+
+
+def kept_states(steps: int, every: int) -> list[int]:
+    """The states of a ``steps``-step episode that become frames."""
+    kept = list(range(0, steps + 1, every))
+    if kept[-1] != steps:
+        kept.append(steps)
+    return kept
+
+
+def default_every(path: Path) -> int:
+    return GIF_EVERY if path.suffix.lower() == ".gif" else 1
+
+
+def _writer(path: Path, fps: float):
+    if path.suffix.lower() == ".gif":
+        # loop=0: play forever, as GIFs in a README are expected to.
+        return imageio.get_writer(path, mode="I", duration=1000.0 / fps, loop=0)
+    # macro_block_size=2: the viewer's frames have even sides already, so they are never rescaled.
+    return imageio.get_writer(path, fps=fps, codec="libx264", macro_block_size=2, ffmpeg_log_level="error")
+
+
+def record(policy: Policy, config: ScenarioConfig, episodes: int, out: str | Path, *, seed: int = 0,
+           every: int | None = None, fps: float | None = None, height_px: int = 720) -> Recording:
+    """Run ``episodes`` episodes of ``policy`` (one env, seeded ``seed``, episodes back to back)
+    and write them to ``out`` (.mp4 or .gif)."""
+    path = Path(out)
+    if path.suffix.lower() not in FORMATS:
+        raise ValueError(f"--out must end in {' or '.join(FORMATS)}, got {path.name!r}")
+    every = default_every(path) if every is None else every
+    if every < 1:
+        raise ValueError(f"--every must be >= 1, got {every}")
+    fps = 1.0 / (config.dt_s * every) if fps is None else fps
+    if fps <= 0:
+        raise ValueError(f"--fps must be positive, got {fps}")
+    path.parent.mkdir(parents=True, exist_ok=True)
+    painter = Painter(config, height_px=height_px)
+    result = Recording(path, 0, fps, every, (painter.viewer.height_px, painter.viewer.width_px, 3))
+    writer = _writer(path, fps)
+    try:
+        for trace in run_traces(policy, config, episodes, seed=seed, num_envs=1):
+            for t in kept_states(trace.steps, every):
+                writer.append_data(painter.frame(trace, t))
+                result.frames += 1
+            result.episodes.append({"seed": trace.seed, "episode": trace.episode, "outcome": trace.outcome,
+                                    "steps": trace.steps})
+    finally:
+        writer.close()
+    return result
+
+
+def describe(rec: Recording) -> str:
+    outcomes = ", ".join(f"{e['outcome']} ({e['steps']} steps)" for e in rec.episodes)
+    seconds = rec.frames / rec.fps
+    return (f"wrote {rec.path}: {rec.frames} frames of {rec.frame_shape[1]}x{rec.frame_shape[0]} at "
+            f"{rec.fps:g} fps ({seconds:.1f} s, every {rec.every} step(s)); episodes: {outcomes}")
+
+
+def frame_count(path: str | Path) -> int:
+    """Frames in a written video (for checks)."""
+    reader = imageio.get_reader(path)
+    try:
+        if Path(path).suffix.lower() == ".gif":
+            return sum(1 for _ in reader)
+        return int(reader.count_frames())
+    finally:
+        reader.close()
+
+
+__all__ = ["FORMATS", "Recording", "describe", "frame_count", "kept_states", "record"]

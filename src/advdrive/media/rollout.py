@@ -1,0 +1,166 @@
+"""Run a policy on the batched env and keep whole episodes as traces that can be drawn later.
+
+A trace holds, for every state of one episode (index 0 the state after the reset, index t the
+state after the t-th step), the ego's read-outs and the ego-centric vehicle list from ``infos``
+(the public view planners read), the action taken from that state, and a float32 copy of the
+simulator's vehicle table and counters. The copies are what :class:`Painter` hands the viewer,
+so frames of any step can be drawn after the episode is over (moments are only recognised once
+they are complete, and only kept once the episode succeeded).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable, Iterator
+from dataclasses import dataclass, field
+
+import gymnasium as gym
+import numpy as np
+
+from .. import ENV_ID
+from ..config import ScenarioConfig
+from ..sim import Scene, TrafficBatch
+from ..viewer import TopDownViewer
+
+Policy = Callable[[np.ndarray, dict, np.random.Generator], np.ndarray]
+
+# The vehicle-list fields a trace keeps (the rest of VEHICLE_DTYPE is not needed for media).
+OTHER_FIELDS = ("present", "dy_m", "dx_m", "gap_m", "lane", "adversary", "motorcycle", "lateral_speed_mps",
+                "speed_kmh")
+EGO_FIELDS = ("lane", "target_lane", "switching", "lateral_m", "speed_kmh")
+
+
+@dataclass
+class Trace:
+    """One episode of one env. Arrays are indexed by state: T = steps + 1 entries."""
+
+    env: int  # index in the batch; the env was reset with seed ``seed``
+    seed: int
+    episode: int  # episodes this env finished before this one
+    outcome: str | None
+    ego: dict[str, np.ndarray]  # EGO_FIELDS, each (T,)
+    others: dict[str, np.ndarray]  # OTHER_FIELDS, each (T, n_others)
+    action: np.ndarray  # (T,) primitive action executed from state t; -1 at the last state
+    chosen: np.ndarray  # (T,) the policy's own choice (an option index for agents); -1 at the last state
+    q: np.ndarray | None  # (T, n_actions) Q-values of agents (NaN at the last state), else None
+    vehicles: np.ndarray | None = field(default=None, repr=False)  # (T, N_FIELDS, 1 + n_others) float32
+    counters: np.ndarray | None = field(default=None, repr=False)  # (T, N_COUNTERS)
+
+    @property
+    def steps(self) -> int:
+        return len(self.action) - 1
+
+
+class _Builder:
+    """Appends one env's states and decisions until its episode ends."""
+
+    def __init__(self, env: int, seed: int, episode: int):
+        self.env, self.seed, self.episode = env, seed, episode
+        self.ego: list[dict[str, np.ndarray]] = []
+        self.others: list[dict[str, np.ndarray]] = []
+        self.action: list[int] = []
+        self.chosen: list[int] = []
+        self.q: list[np.ndarray] = []
+        self.vehicles: list[np.ndarray] = []
+        self.counters: list[np.ndarray] = []
+
+    def add_state(self, ego: dict[str, np.ndarray], others: dict[str, np.ndarray], i: int,
+                  vehicles: np.ndarray | None, counters: np.ndarray | None) -> None:
+        self.ego.append({k: v[i] for k, v in ego.items()})
+        self.others.append({k: v[i] for k, v in others.items()})
+        if vehicles is not None:
+            self.vehicles.append(vehicles[i])
+            self.counters.append(counters[i])
+
+    def add_decision(self, action: int, chosen: int, q: np.ndarray | None) -> None:
+        self.action.append(action)
+        self.chosen.append(chosen)
+        if q is not None:
+            self.q.append(q)
+
+    def finish(self, outcome: str | None) -> Trace:
+        n_q = len(self.q[0]) if self.q else 0
+        q = np.vstack([*self.q, np.full(n_q, np.nan, np.float32)]) if self.q else None
+        return Trace(
+            env=self.env, seed=self.seed, episode=self.episode, outcome=outcome,
+            ego={k: np.array([s[k] for s in self.ego]) for k in EGO_FIELDS},
+            others={k: np.stack([s[k] for s in self.others]) for k in OTHER_FIELDS},
+            action=np.array([*self.action, -1], dtype=np.int64),
+            chosen=np.array([*self.chosen, -1], dtype=np.int64),
+            q=q,
+            vehicles=np.stack(self.vehicles) if self.vehicles else None,
+            counters=np.stack(self.counters) if self.counters else None,
+        )
+
+
+def run_traces(policy: Policy, config: ScenarioConfig, episodes: int, *, seed: int = 0, num_envs: int = 8,
+               scene: Scene | None = None, snapshots: bool = True) -> Iterator[Trace]:
+    """Yield ``episodes`` finished episodes of ``policy``, in the order they end.
+
+    Env i is reset with seed ``seed + i`` and then runs its episodes back to back (NEXT_STEP
+    autoreset), so a trace is named by (seed, episode). ``scene`` starts the first episode of every
+    env from a hand-built scene; later episodes are random. ``snapshots=False`` skips the copies of
+    the simulator state (nothing can be drawn, but long searches need less memory)."""
+    if episodes < 1:
+        raise ValueError(f"episodes must be >= 1, got {episodes}")
+    num_envs = max(1, min(num_envs, episodes))
+    env = gym.make_vec(ENV_ID, num_envs=num_envs, vectorization_mode="vector_entry_point", config=config)
+    sim: TrafficBatch = env.unwrapped.sim
+    rng = np.random.default_rng(seed)
+    try:
+        obs, infos = env.reset(seed=seed, options={"scene": scene} if scene is not None else None)
+        finished = np.zeros(num_envs, dtype=np.int64)
+        builders = [_Builder(i, seed + i, 0) for i in range(num_envs)]
+        _add_states(builders, infos, sim, snapshots, range(num_envs))
+        yielded, starting = 0, np.zeros(num_envs, dtype=bool)
+        while yielded < episodes:
+            actions = np.asarray(policy(obs, infos, rng), dtype=np.int64)
+            chosen = np.asarray(getattr(policy, "last_chosen", actions))
+            q = getattr(policy, "last_q", None)
+            for i in np.nonzero(~starting)[0]:  # an autoreset step ignores the action: not a decision
+                builders[i].add_decision(int(actions[i]), int(chosen[i]), None if q is None else q[i].copy())
+            obs, _, terminated, truncated, infos = env.step(actions)
+            for i in np.nonzero(starting)[0]:
+                builders[i] = _Builder(int(i), seed + int(i), int(finished[i]))
+            _add_states(builders, infos, sim, snapshots, range(num_envs))
+            starting = terminated | truncated
+            for i in np.nonzero(starting)[0]:
+                finished[i] += 1
+                if yielded < episodes:
+                    yielded += 1
+                    yield builders[i].finish(str(infos["outcome"][i]))
+    finally:
+        env.close()
+
+
+def _add_states(builders: list[_Builder], infos: dict, sim: TrafficBatch, snapshots: bool, envs) -> None:
+    ego = {k: np.asarray(infos[k]) for k in EGO_FIELDS}
+    others = {k: np.asarray(infos["vehicles"][k]) for k in OTHER_FIELDS}
+    # float32 halves the memory; the viewer only needs positions to a fraction of a pixel.
+    vehicles = sim.vehicles.astype(np.float32) if snapshots else None
+    counters = sim.counters.copy() if snapshots else None
+    for i in envs:
+        builders[i].add_state(ego, others, i, vehicles, counters)
+
+
+class Painter:
+    """Draws any state of a trace with the window's viewer, from the trace's state copies."""
+
+    def __init__(self, config: ScenarioConfig, height_px: int = 720):
+        self.config = config
+        self.viewer = TopDownViewer(config, height_px=height_px)
+        # A one-env batch to hold the copied state: the viewer draws a TrafficBatch and only reads it.
+        self._board = TrafficBatch(config, 1, parallel=False, vehicle_list=False)
+
+    def frame(self, trace: Trace, t: int) -> np.ndarray:
+        if trace.vehicles is None or trace.counters is None:
+            raise ValueError("this trace was run with snapshots=False: it cannot be drawn")
+        self._board.vehicles[0] = trace.vehicles[t]
+        self._board.counters[0] = trace.counters[t]
+        last = int(trace.action[t - 1]) if t > 0 else None
+        return self.viewer.draw(self._board, 0, last_action=last)
+
+    def vehicle_pixel(self, trace: Trace, t: int, slot: int) -> tuple[int, int]:
+        """(column, row) of other vehicle ``slot`` (an index into the vehicle list) at state t."""
+        x_m = trace.ego["lateral_m"][t] + trace.others["dx_m"][t, slot]
+        return self.viewer.pixel_of(float(x_m), float(trace.others["dy_m"][t, slot]))
+
