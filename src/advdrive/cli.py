@@ -213,6 +213,10 @@ def build_parser() -> argparse.ArgumentParser:
     rp.add_argument("--human", default="results/human/sessions.jsonl", help="recorded human sessions, if any")
     rp.add_argument("--set", action="append", default=[], metavar="KEY=VALUE", help="override a ScenarioConfig field")
     rp.set_defaults(func=cmd_reproduce)
+
+    from .human.cli import register as register_human
+
+    register_human(sub)
     return parser
 
 

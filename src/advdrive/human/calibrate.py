@@ -9,6 +9,7 @@ pressing a pedal does not bind the wheel.
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, field
 
 import pygame
@@ -47,10 +48,15 @@ class AxisWatch:
     def result(self) -> tuple[tuple[int, int], float, float] | None:
         """(axis key, rest, full) once the step is done, else None. Rest is where it came back to."""
         moved = [k for k in self.start if self.travel(k) >= MIN_TRAVEL]
-        if not moved or any(abs(self.now[k] - self.start[k]) > RETURN_FRACTION * self.travel(k) for k in moved):
+        if not moved or not all(self.released(k) for k in moved):
             return None
         key = max(moved, key=self.travel)
         return key, self.now[key], self.extreme[key]
+
+    def released(self, key: tuple[int, int]) -> bool:
+        """Back near the start, or past it: the first value seen may already be part-pressed."""
+        out = (self.now[key] - self.start[key]) * math.copysign(1.0, self.extreme[key] - self.start[key])
+        return out <= RETURN_FRACTION * self.travel(key)
 
 
 class Calibration:

@@ -192,10 +192,10 @@ def save_wheel_config(config: WheelConfig, path: str | Path) -> None:
 class JoystickState:
     """Axis, button and hat values per joystick instance, from events; hot-plug aware.
 
-    JOYDEVICEADDED opens the joystick (pygame sends it for every device present at start-up too)
-    and reads its axes once, the only time the real values are read: a pedal at rest sends no
-    event. JOYDEVICEREMOVED forgets everything of that instance, so an unplugged pedal does not
-    stay pressed."""
+    JOYDEVICEADDED opens the joystick (SDL sends it for every device present at start-up too;
+    ``open_present`` covers one that came before the window) and reads its axes once, the only
+    time the real values are read: a pedal at rest sends no event. JOYDEVICEREMOVED forgets
+    everything of that instance, so an unplugged pedal does not stay pressed."""
 
     def __init__(self) -> None:
         self.axes: dict[tuple[int, int], float] = {}
@@ -215,11 +215,16 @@ class JoystickState:
         elif event.type == pygame.JOYHATMOTION:
             self.hats[(inst, event.hat)] = tuple(event.value)
         elif event.type == pygame.JOYDEVICEADDED:
-            self._add(event.device_index)
+            self.open(event.device_index)
         elif event.type == pygame.JOYDEVICEREMOVED:
             self.forget(inst)
 
-    def _add(self, device_index: int) -> None:
+    def open_present(self) -> None:
+        """Open every joystick there now (pygame delivers no events of a joystick it has not opened)."""
+        for i in range(pygame.joystick.get_count()):
+            self.open(i)
+
+    def open(self, device_index: int) -> None:
         try:
             joy = pygame.joystick.Joystick(device_index)
             inst = joy.get_instance_id()

@@ -93,17 +93,20 @@ class _Builder:
 
 
 def run_traces(policy: Policy, config: ScenarioConfig, episodes: int, *, seed: int = 0, num_envs: int = 8,
-               scene: Scene | None = None, snapshots: bool = True) -> Iterator[Trace]:
+               scene: Scene | None = None, snapshots: bool = True, parallel: bool = False) -> Iterator[Trace]:
     """Yield ``episodes`` finished episodes of ``policy``, in the order they end.
 
     Env i is reset with seed ``seed + i`` and then runs its episodes back to back (NEXT_STEP
     autoreset), so a trace is named by (seed, episode). ``scene`` starts the first episode of every
     env from a hand-built scene; later episodes are random. ``snapshots=False`` skips the copies of
-    the simulator state (nothing can be drawn, but long searches need less memory)."""
+    the simulator state (nothing can be drawn, but long searches need less memory). The batch is
+    stepped serially by default: with a few envs and a policy in Python, numba's threads only
+    compete with the policy for the cores."""
     if episodes < 1:
         raise ValueError(f"episodes must be >= 1, got {episodes}")
     num_envs = max(1, min(num_envs, episodes))
-    env = gym.make_vec(ENV_ID, num_envs=num_envs, vectorization_mode="vector_entry_point", config=config)
+    env = gym.make_vec(ENV_ID, num_envs=num_envs, vectorization_mode="vector_entry_point", config=config,
+                       parallel=parallel)
     sim: TrafficBatch = env.unwrapped.sim
     rng = np.random.default_rng(seed)
     try:
