@@ -532,3 +532,13 @@ def test_play_command_opens_a_window_and_esc_quits_without_recording(tmp_path, c
     assert run_cli("play", "--tester", "ann", "--records", str(records)) == 0
     assert not records.exists()
     assert "goes on at trial 1, episode 1" in capsys.readouterr().out
+
+
+def test_reproduce_puts_the_human_index_in_table1(hand_written):
+    from advdrive.experiment import Budget, _human_row, table1, table1_markdown
+
+    table = table1({}, _human_row(hand_written), Budget("tiny", 1, 1))
+    assert table["methods"]["human"]["collision"]["rate"] == pytest.approx(24.0)
+    line = next(row for row in table1_markdown(table).splitlines() if row.startswith("| human |"))
+    assert line.startswith("| human | 24.0 [") and "(16.0)" in line and "| 50 |" in line
+    assert _human_row(hand_written.with_name("missing.jsonl")) is None

@@ -4,7 +4,7 @@
   stopped mid-trial) are reported by count and left out of every figure.
 * The best trial of a tester: the most successes; ties go to fewer collisions, then fewer safety
   breakings, then the earlier trial.
-* The index (paper, sec. 5): each tester's best trial, averaged over testers. Every trial has 25
+* The index (paper, sec. 4.3): each tester's best trial, averaged over testers. Every trial has 25
   episodes, so this equals the rates over the pooled best-trial episodes; the 95% intervals are
   Wilson intervals (speed: normal) over those pooled episodes. They treat the episodes as
   independent and ignore that each trial was picked as the best of many, so they are too narrow.
