@@ -217,6 +217,9 @@ def build_parser() -> argparse.ArgumentParser:
     from .human.cli import register as register_human
 
     register_human(sub)
+    from .media.cli import register as register_media
+
+    register_media(sub)
     return parser
 
 

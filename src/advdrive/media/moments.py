@@ -13,7 +13,8 @@ the ego is centred in lane ``b``.
   front of it, all within ``PASS_LOOKBACK_S``, with the vehicle in lane b throughout.
 * **adversary-gap**: an adversary in lane b, longitudinally within ``GAP_NEAR_M`` of the ego,
   started a lane change out of lane b at most ``GAP_LOOKBACK_S`` before the ego decided to
-  switch, and is out of lane b when the ego arrives.
+  switch, while the ego was already in (or heading into) lane a, and is out of lane b when the
+  ego arrives.
 
 A vehicle slot is only followed while it stays present and moves less than ``JUMP_M`` per step
 (a slot that jumps was respawned at the window edge: another vehicle).
@@ -21,6 +22,7 @@ A vehicle slot is only followed while it stays present and moves less than ``JUM
 
 from __future__ import annotations
 
+import json
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -31,7 +33,8 @@ import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
 from ..config import ScenarioConfig  # noqa: E402
-from .rollout import Painter, Trace  # noqa: E402
+from ..sim import Scene  # noqa: E402
+from .rollout import Painter, Policy, Trace, run_traces  # noqa: E402
 
 KINDS = ("merge-between", "pass", "adversary-gap")
 MERGE_GAP_M = 15.0
@@ -160,6 +163,8 @@ def adversary_gap(trace: Trace, c: LaneChange, config: ScenarioConfig) -> Moment
     first = max(0, c.decided - _steps(config, GAP_LOOKBACK_S))
     moving = o["lateral_speed_mps"] != 0.0
     for t in range(c.decided, first - 1, -1):  # the latest leaver first: the one that opened this gap
+        if trace.ego["target_lane"][t] != c.from_lane:
+            break  # earlier, lane b was not the lane to the ego's right (the ego was further left)
         before = max(t - 1, 0)
         candidates = (o["present"][t] & o["adversary"].astype(bool)[t] & moving[t]
                       & (o["lane"][before] == c.to_lane) & (np.abs(o["dy_m"][t]) <= GAP_NEAR_M))
@@ -258,12 +263,10 @@ class Search:
         return "\n".join(lines)
 
 
-def search_moments(policy, config: ScenarioConfig, episodes: int, *, seed: int = 0, num_envs: int = 8,
-                   per_kind: int = 1, kinds: tuple[str, ...] = KINDS, scene=None) -> Search:
+def search_moments(policy: Policy, config: ScenarioConfig, episodes: int, *, seed: int = 0, num_envs: int = 8,
+                   per_kind: int = 1, kinds: tuple[str, ...] = KINDS, scene: Scene | None = None) -> Search:
     """Run ``episodes`` episodes and collect the moments of successful ones (Figure 1 shows
     successes only). Traces are only kept for the first ``per_kind`` moments of each kind."""
-    from .rollout import run_traces
-
     unknown = set(kinds) - set(KINDS)
     if unknown:
         raise ValueError(f"unknown moment kind(s) {sorted(unknown)}; choose from {list(KINDS)}")
@@ -283,8 +286,6 @@ def search_moments(policy, config: ScenarioConfig, episodes: int, *, seed: int =
 def write_strips(search: Search, config: ScenarioConfig, action_names: list[str], out_dir: Path,
                  height_px: int = 720) -> list[Path]:
     """``{kind}.png`` (then ``{kind}-2.png``, ...) for every kept moment, and ``moments.json``."""
-    import json
-
     painter = Painter(config, height_px=height_px)
     written = []
     for kind, kept in search.kept.items():

@@ -5,6 +5,7 @@ steps (so ``steps + 1`` frames), thinned to every ``every``-th state with the la
 kept (it shows how the episode ended). Real time by default: one 16 ms step per frame is
 62.5 fps (``1 / (dt_s * every)``). A GIF stores frame durations in whole 10 ms, and browsers
 slow down frames shorter than 20 ms, so GIFs default to every 5th state (80 ms, 12.5 fps).
+A ``.png`` output is one still frame instead (the state ``at`` of the first episode).
 """
 
 from __future__ import annotations
@@ -15,10 +16,12 @@ from pathlib import Path
 import imageio.v2 as imageio
 
 from ..config import ScenarioConfig
-from .rollout import Painter, Policy, run_traces
+from .rollout import Painter, Policy, Trace, run_traces
 
-FORMATS = (".mp4", ".gif")
+FORMATS = (".mp4", ".gif", ".png")  # .png: one still frame
 GIF_EVERY = 5
+GIF_MAX_BYTES = 1 << 30  # the GIF writer holds every frame in memory until it closes
+STILL_AT = 60  # a .png shows the state after this many steps of the first episode (or its last state)
 
 
 @dataclass
@@ -52,12 +55,15 @@ def _writer(path: Path, fps: float):
 
 
 def record(policy: Policy, config: ScenarioConfig, episodes: int, out: str | Path, *, seed: int = 0,
-           every: int | None = None, fps: float | None = None, height_px: int = 720) -> Recording:
+           every: int | None = None, fps: float | None = None, height_px: int = 720,
+           at: int = STILL_AT) -> Recording:
     """Run ``episodes`` episodes of ``policy`` (one env, seeded ``seed``, episodes back to back)
-    and write them to ``out`` (.mp4 or .gif)."""
+    and write them to ``out`` (.mp4 or .gif; .png writes only the state ``at`` of the first episode)."""
     path = Path(out)
     if path.suffix.lower() not in FORMATS:
-        raise ValueError(f"--out must end in {' or '.join(FORMATS)}, got {path.name!r}")
+        raise ValueError(f"--out must end in {', '.join(FORMATS)}, got {path.name!r}")
+    if path.suffix.lower() == ".png":
+        return _still(policy, config, path, seed=seed, height_px=height_px, at=at)
     every = default_every(path) if every is None else every
     if every < 1:
         raise ValueError(f"--every must be >= 1, got {every}")
@@ -68,10 +74,15 @@ def record(policy: Policy, config: ScenarioConfig, episodes: int, out: str | Pat
     painter = Painter(config, height_px=height_px)
     result = Recording(path, 0, fps, every, (painter.viewer.height_px, painter.viewer.width_px, 3))
     writer = _writer(path, fps)
+    names = getattr(policy, "action_names", None)
     try:
+        frame_bytes = painter.viewer.height_px * painter.viewer.width_px * 3
         for trace in run_traces(policy, config, episodes, seed=seed, num_envs=1):
             for t in kept_states(trace.steps, every):
-                writer.append_data(painter.frame(trace, t))
+                if path.suffix.lower() == ".gif" and (result.frames + 1) * frame_bytes > GIF_MAX_BYTES:
+                    raise ValueError(f"over {result.frames} GIF frames would not fit in memory: write an .mp4, or "
+                                     "thin the frames (--every, --height, fewer --episodes, --set max_steps=...)")
+                writer.append_data(painter.frame(trace, t, _choice_lines(trace, t, names)))
                 result.frames += 1
             result.episodes.append({"seed": trace.seed, "episode": trace.episode, "outcome": trace.outcome,
                                     "steps": trace.steps})
@@ -80,7 +91,33 @@ def record(policy: Policy, config: ScenarioConfig, episodes: int, out: str | Pat
     return result
 
 
+def _choice_lines(trace: Trace, t: int, names: list[str] | None) -> tuple[str, ...]:
+    """For agents, what they chose in the state before this one (the panel shows what was executed:
+    for an option, its planner's action)."""
+    if names is None or t == 0 or trace.chosen[t - 1] < 0:
+        return ()
+    return ("agent chose", names[int(trace.chosen[t - 1])])
+
+
+def _still(policy: Policy, config: ScenarioConfig, path: Path, *, seed: int, height_px: int, at: int) -> Recording:
+    traces = run_traces(policy, config, 1, seed=seed, num_envs=1)
+    trace = next(traces)
+    traces.close()  # closes the env now, not whenever the generator is collected
+    painter = Painter(config, height_px=height_px)
+    t = min(max(at, 0), trace.steps)
+    frame = painter.frame(trace, t, _choice_lines(trace, t, getattr(policy, "action_names", None)))
+    path.parent.mkdir(parents=True, exist_ok=True)
+    imageio.imwrite(path, frame)
+    rec = Recording(path, 1, float("nan"), 1, frame.shape)
+    rec.episodes.append({"seed": trace.seed, "episode": 0, "outcome": trace.outcome, "steps": trace.steps})
+    return rec
+
+
 def describe(rec: Recording) -> str:
+    if rec.path.suffix.lower() == ".png":
+        e = rec.episodes[0]
+        return (f"wrote {rec.path}: one {rec.frame_shape[1]}x{rec.frame_shape[0]} frame of an episode of "
+                f"{e['steps']} steps ({e['outcome']})")
     outcomes = ", ".join(f"{e['outcome']} ({e['steps']} steps)" for e in rec.episodes)
     seconds = rec.frames / rec.fps
     return (f"wrote {rec.path}: {rec.frames} frames of {rec.frame_shape[1]}x{rec.frame_shape[0]} at "

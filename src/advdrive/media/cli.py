@@ -1,0 +1,177 @@
+"""Subcommands ``record``, ``figures success-moments`` and ``explain``, for the ``advdrive`` parser.
+
+``register(subparsers)`` adds them to an ``argparse`` subparsers object; each sets ``func(args)
+-> int``, and bad input raises ValueError with a message meant for the user.
+"""
+
+from __future__ import annotations
+
+import argparse
+from pathlib import Path
+
+from ..config import ScenarioConfig
+
+DEFAULT_RUNS = Path("runs/full")  # where `advdrive reproduce --full` leaves the agents (seed 0)
+
+
+def _policy_names() -> list[str]:
+    from ..agents import AGENTS
+    from ..evaluation import SCRIPTED_POLICIES
+    from ..planners import PLANNERS
+
+    return sorted(SCRIPTED_POLICIES) + sorted(PLANNERS) + list(AGENTS)
+
+
+def _overrides(pairs: list[str], base: ScenarioConfig) -> ScenarioConfig:
+    """``base`` with the ``--set KEY=VALUE`` pairs applied (validated as in the other commands)."""
+    from ..cli import parse_overrides
+
+    given = parse_overrides(pairs)
+    keys = [pair.partition("=")[0] for pair in pairs]
+    return base.replace(**{key: getattr(given, key) for key in keys})
+
+
+def load_policy(name: str, checkpoint: str | None, pairs: list[str]):
+    """(batch policy, scenario). An agent runs on the scenario it was trained on, with ``--set``
+    applied on top (e.g. ``max_steps`` to cap episodes); other policies on the default scenario."""
+    from ..agents import AGENTS
+    from ..cli import policy_by_name
+
+    if name in AGENTS:
+        if checkpoint is None:
+            raise ValueError(f"policy {name!r} is a trained agent: give its run directory with --checkpoint RUN_DIR")
+        return load_agent(checkpoint, pairs, expect_agent=name)
+    if checkpoint is not None:
+        raise ValueError(f"--checkpoint goes with an agent policy ({', '.join(AGENTS)}), not {name!r}")
+    config = _overrides(pairs, ScenarioConfig())
+    return policy_by_name(name, config), config
+
+
+def load_agent(checkpoint: str, pairs: list[str], expect_agent: str | None = None):
+    """(GreedyAgent, its training scenario with ``--set`` applied)."""
+    import torch
+
+    from ..agents.policy import GreedyAgent
+
+    # One thread: a 500-128-128-128 MLP on a handful of rows gains nothing from more, and extra
+    # threads fight the simulator for the cores (20x slower on 2 busy cores).
+    torch.set_num_threads(1)
+    agent = GreedyAgent.from_checkpoint(checkpoint, expect_agent=expect_agent)
+    return agent, _overrides(pairs, agent.cfg.scenario)
+
+
+# ---- commands ---------------------------------------------------------------------------------------
+def cmd_record(args: argparse.Namespace) -> int:
+    from .record import describe, record
+
+    policy, config = load_policy(args.policy, args.checkpoint, args.set)
+    rec = record(policy, config, args.episodes, args.out, seed=args.seed, every=args.every, fps=args.fps,
+                 height_px=args.height, at=args.at)
+    print(describe(rec))
+    return 0
+
+
+def cmd_success_moments(args: argparse.Namespace) -> int:
+    from ..agents import AGENTS
+    from .moments import KINDS, search_moments, write_strips
+
+    checkpoint = args.checkpoint
+    if checkpoint is None and args.policy in AGENTS:
+        default = DEFAULT_RUNS / f"{args.policy}-seed0"
+        if not default.is_dir():
+            raise ValueError(f"no --checkpoint given and {default} does not exist: give the run directory "
+                             f"of the {args.policy} agent with --checkpoint RUN_DIR")
+        checkpoint = str(default)
+    kinds = tuple(k.strip() for k in args.kinds.split(",") if k.strip()) if args.kinds else KINDS
+    policy, config = load_policy(args.policy, checkpoint, args.set)
+    search = search_moments(policy, config, args.episodes, seed=args.seed, num_envs=args.num_envs,
+                            per_kind=args.per_kind, kinds=kinds)
+    print(search.report())
+    names = list(getattr(policy, "action_names", ["accelerate", "no action", "decelerate", "switch right"]))
+    written = write_strips(search, config, names, Path(args.out))
+    for path in written:
+        print(f"wrote {path}")
+    if not written:
+        print(f"no success moment found: nothing drawn (see {Path(args.out) / 'moments.json'})")
+        return 1
+    return 0
+
+
+def cmd_explain(args: argparse.Namespace) -> int:
+    from .explain import explain
+
+    agent, config = load_agent(args.checkpoint, args.set)
+    result = explain(agent, config, args.out, episodes=args.episodes, seed=args.seed, num_envs=args.num_envs,
+                     moments=args.moments)
+    print("\n".join(result.printed))
+    if result.trust is None:
+        print(f"{agent.cfg.agent} has no planner option: no trust-planner plot")
+    for path in result.written:
+        print(f"wrote {path}")
+    return 0
+
+
+# ---- parser ---------------------------------------------------------------------------------------------
+def _positive_int(text: str) -> int:
+    value = int(text)
+    if value < 1:
+        raise argparse.ArgumentTypeError(f"must be a positive integer, got {text}")
+    return value
+
+
+def _positive_float(text: str) -> float:
+    value = float(text)
+    if value <= 0:
+        raise argparse.ArgumentTypeError(f"must be positive, got {text}")
+    return value
+
+
+def _add_set(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
+                        help="override a ScenarioConfig field (agents: on top of their training scenario), "
+                             "e.g. --set max_steps=2000")
+
+
+def register(subparsers) -> None:
+    """Add ``record``, ``figures`` (kind ``success-moments``) and ``explain`` to ``subparsers``."""
+    names = _policy_names()
+    rec = subparsers.add_parser("record", help="episodes of a policy as a video (.mp4 or .gif), real time")
+    rec.add_argument("--policy", required=True, choices=names)
+    rec.add_argument("--checkpoint", metavar="RUN_DIR", help="the training run of an agent policy")
+    rec.add_argument("--episodes", type=_positive_int, default=1)
+    rec.add_argument("--out", required=True, metavar="FILE.mp4|FILE.gif|FILE.png",
+                     help="video, or one still frame (.png) of the first episode")
+    rec.add_argument("--seed", type=int, default=10_000, help="env seed (default: the first test seed)")
+    rec.add_argument("--every", type=_positive_int, help="keep every K-th step (default 1 for mp4, 5 for gif)")
+    rec.add_argument("--fps", type=_positive_float, help="frame rate (default: real time, 1 / (0.016 s * every))")
+    rec.add_argument("--height", type=_positive_int, default=720, help="frame height in pixels (even, >= 240)")
+    rec.add_argument("--at", type=int, default=60, metavar="STEP", help="with FILE.png: the state after STEP steps")
+    _add_set(rec)
+    rec.set_defaults(func=cmd_record)
+
+    fig = subparsers.add_parser("figures", help="figures of the paper made from episodes")
+    kinds = fig.add_subparsers(dest="figure", metavar="KIND", required=True)
+    sm = kinds.add_parser("success-moments", help="Figure 1: merging between two vehicles, passing, taking a gap "
+                          "an adversary opened; a strip of frames (PNG) for each")
+    sm.add_argument("--policy", default="ours-p1", choices=names)
+    sm.add_argument("--checkpoint", metavar="RUN_DIR",
+                    help=f"the agent's training run (default for agents: {DEFAULT_RUNS}/POLICY-seed0)")
+    sm.add_argument("--episodes", type=_positive_int, default=200, help="episodes to search")
+    sm.add_argument("--seed", type=int, default=10_000, help="first env seed (default: the test seeds)")
+    sm.add_argument("--num-envs", type=_positive_int, default=8)
+    sm.add_argument("--per-kind", type=_positive_int, default=1, help="strips to draw per kind of moment")
+    sm.add_argument("--kinds", help="comma-separated subset of merge-between,pass,adversary-gap")
+    sm.add_argument("--out", default="results/success-moments", metavar="DIR")
+    _add_set(sm)
+    sm.set_defaults(func=cmd_success_moments)
+
+    ex = subparsers.add_parser("explain", help="an agent's Q-values: sampled moments, Q(s, switch right) over a "
+                               "window (Figure 3), and when it chooses its planner")
+    ex.add_argument("--checkpoint", required=True, metavar="RUN_DIR")
+    ex.add_argument("--out", required=True, metavar="DIR")
+    ex.add_argument("--episodes", type=_positive_int, default=100, help="episodes to run")
+    ex.add_argument("--seed", type=int, default=10_000, help="first env seed (default: the test seeds)")
+    ex.add_argument("--num-envs", type=_positive_int, default=8)
+    ex.add_argument("--moments", type=_positive_int, default=4, help="sampled moments to draw")
+    _add_set(ex)
+    ex.set_defaults(func=cmd_explain)
