@@ -220,6 +220,9 @@ def build_parser() -> argparse.ArgumentParser:
     from .media.cli import register as register_media
 
     register_media(sub)
+    from .sweep.cli import register as register_sweep
+
+    register_sweep(sub)
     return parser
 
 

@@ -12,7 +12,6 @@ import io
 import json
 import os
 import time
-from concurrent.futures import ProcessPoolExecutor
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -51,28 +50,37 @@ def run_dir_of(runs_dir: Path, budget: Budget, agent: str, seed: int) -> Path:
     return Path(runs_dir) / budget.name / f"{agent}-seed{seed}"
 
 
-def _train_job(args: tuple[dict, str]) -> str:
-    cfg_dict, run_dir = args
-    os.environ.setdefault("NUMBA_NUM_THREADS", "1")
-    train(DQNConfig.from_dict(cfg_dict), run_dir, progress=False)
+def _train_job(cfg_dict: dict, run_dir: str, progress: bool = False) -> str:
+    train(DQNConfig.from_dict(cfg_dict), run_dir, progress=progress)
     return run_dir
 
 
 def train_agents(agents: list[str], budget: Budget, seeds: list[int], runs_dir: Path, scenario: ScenarioConfig,
                  workers: int, progress: bool = True) -> dict[tuple[str, int], Path]:
-    """Train every (agent, seed), ``workers`` at a time (each on one core); resumes finished work."""
-    jobs = {(a, s): run_dir_of(runs_dir, budget, a, s) for a in agents for s in seeds}
-    cfgs = {k: DQNConfig(agent=k[0], seed=k[1], episodes=budget.train_episodes, scenario=scenario) for k in jobs}
-    if workers <= 1 or len(jobs) == 1:
-        for key, run_dir in jobs.items():
-            train(cfgs[key], run_dir, progress=progress)
-        return jobs
+    """Train every (agent, seed), ``workers`` at a time (each on one core) on the sweep's local backend
+    (:mod:`advdrive.sweep`); resumes finished work. A failed run does not stop the others; the first
+    failure is raised once they have finished."""
     from tqdm.auto import tqdm
 
-    with ProcessPoolExecutor(max_workers=workers) as pool:
-        futures = pool.map(_train_job, [(cfgs[k].to_dict(), str(d)) for k, d in jobs.items()])
-        for _ in tqdm(futures, total=len(jobs), desc="training runs", unit="run", disable=not progress):
-            pass
+    from .sweep.backends import JobFailure, LocalBackend
+
+    jobs = {(a, s): run_dir_of(runs_dir, budget, a, s) for a in agents for s in seeds}
+    cfgs = {k: DQNConfig(agent=k[0], seed=k[1], episodes=budget.train_episodes, scenario=scenario) for k in jobs}
+    backend = LocalBackend(workers)
+    in_process = backend.in_process(len(jobs))  # then each run shows its own progress bar, as `advdrive train`
+    args = [(cfgs[k].to_dict(), str(d), progress and in_process) for k, d in jobs.items()]
+    failures: list[JobFailure] = []
+    bar = tqdm(total=len(jobs), desc="training runs", unit="run", disable=not progress or in_process)
+    for _, outcome in backend.run(_train_job, args):
+        if isinstance(outcome, JobFailure):
+            failures.append(outcome)
+        bar.update(1)
+    bar.close()
+    if failures:
+        first = failures[0]
+        if first.exception is not None:
+            raise first.exception from (None if in_process else RuntimeError(f"in the worker:\n{first.traceback}"))
+        raise RuntimeError(f"training failed: {first.error}\n{first.traceback}")
     return jobs
 
 

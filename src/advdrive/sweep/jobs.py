@@ -1,0 +1,149 @@
+"""One sweep job: a (method, seed, adversary probability) triple, and the function that runs it.
+
+A job is a pure function of its spec: training is deterministic per seed and resumes from its run
+directory (:func:`advdrive.agents.dqn.train`), the test episodes are seeded from the spec. So the same
+spec gives the same result on any backend, any machine, in any order, and after any interruption.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import socket
+import time
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+from typing import Any
+
+from ..agents.dqn import AGENTS, DQNConfig
+from ..config import ScenarioConfig
+from ..experiment import METHOD_ORDER, TEST_SEED
+from ..planners import PLANNERS
+
+TEST_SEED_STRIDE = 1_000  # job seed s tests on env seeds TEST_SEED + 1000 s + i, i < 64
+MAX_SEED = 989  # seed 990 would test on 1,000,000+, where training env seeds start (agents.dqn)
+FIXED_DQN_FIELDS = ("agent", "seed", "episodes", "scenario")  # set by the job, not by --hp
+
+
+def methods_allowed() -> list[str]:
+    return [m for m in METHOD_ORDER if m in AGENTS or m in PLANNERS]
+
+
+def learns(method: str) -> bool:
+    return method in AGENTS
+
+
+@dataclass(frozen=True)
+class JobSpec:
+    """Everything a job's result depends on. ``scenario`` is the full base ScenarioConfig (as
+    ``to_dict()``) whose adversary probability the job replaces; ``dqn`` holds DQNConfig overrides.
+    Planners keep ``train_episodes`` and ``curve_block`` 0 and ``dqn`` empty, so changing the training
+    settings leaves their finished results valid."""
+
+    method: str
+    seed: int
+    adversary_prob: float
+    test_episodes: int
+    train_episodes: int = 0
+    scenario: dict[str, Any] = field(default_factory=dict)
+    dqn: dict[str, Any] = field(default_factory=dict)
+    curve_block: int = 50  # training episodes per point of the learning curve
+
+    @property
+    def id(self) -> str:
+        """Stable and path-safe: ``ours-p1/p0.01/seed0``."""
+        return f"{self.method}/p{self.adversary_prob:g}/seed{self.seed}"
+
+    @property
+    def learns(self) -> bool:
+        return learns(self.method)
+
+    @property
+    def test_seed(self) -> int:
+        return TEST_SEED + TEST_SEED_STRIDE * self.seed
+
+    def scenario_config(self) -> ScenarioConfig:
+        return ScenarioConfig.from_dict({**self.scenario, "adversary_lane_change_prob": self.adversary_prob})
+
+    def dqn_config(self) -> DQNConfig:
+        return DQNConfig.from_dict({**self.dqn, "agent": self.method, "seed": self.seed,
+                                    "episodes": self.train_episodes, "scenario": self.scenario_config()})
+
+    def to_dict(self) -> dict[str, Any]:
+        """JSON-normal (tuples become lists), so a spec read back from a result file compares equal."""
+        return json.loads(json.dumps(asdict(self)))
+
+    @classmethod
+    def from_dict(cls, d: dict[str, Any]) -> JobSpec:
+        return cls(**d)
+
+
+def make_specs(methods: list[str], seeds: list[int], adversary_probs: list[float], *, train_episodes: int,
+               test_episodes: int, scenario: ScenarioConfig | None = None, dqn: dict[str, Any] | None = None,
+               curve_block: int = 50) -> list[JobSpec]:
+    """Every (method, seed, probability), validated before anything runs; learners first (the long
+    jobs start early, so the pool does not wait on one at the end)."""
+    allowed = methods_allowed()
+    unknown = [m for m in methods if m not in allowed]
+    if unknown or not methods:
+        raise ValueError(f"unknown method(s) {unknown or methods}; choose from {', '.join(allowed)}")
+    bad_seeds = [s for s in seeds if not 0 <= s <= MAX_SEED]
+    if bad_seeds or not seeds:
+        raise ValueError(f"seeds must be in 0..{MAX_SEED} (test seeds stay apart from training's), got {seeds}")
+    if not adversary_probs or any(not 0.0 <= p <= 1.0 for p in adversary_probs):
+        raise ValueError(f"adversary probabilities must be in [0, 1], got {adversary_probs}")
+    if test_episodes < 1 or train_episodes < 1:
+        raise ValueError(f"episodes must be >= 1, got train {train_episodes}, test {test_episodes}")
+    dqn = dict(dqn or {})
+    fixed = sorted(set(dqn) & set(FIXED_DQN_FIELDS))
+    if fixed:
+        raise ValueError(f"{', '.join(fixed)} come from the sweep (--methods, --seeds, --episodes, --set), not --hp")
+    base = (scenario or ScenarioConfig()).to_dict()
+    specs = []
+    for method in sorted(dict.fromkeys(methods), key=lambda m: not learns(m)):  # stable: keeps the given order
+        for prob in sorted(set(adversary_probs)):
+            for seed in sorted(set(seeds)):
+                if learns(method):
+                    specs.append(JobSpec(method, seed, float(prob), test_episodes, train_episodes, base, dqn,
+                                         curve_block))
+                else:
+                    specs.append(JobSpec(method, seed, float(prob), test_episodes, 0, base, {}, 0))
+    for spec in specs:  # a bad --hp or --set fails here, not in a worker
+        if spec.learns:
+            spec.dqn_config()
+        else:
+            spec.scenario_config()
+    return specs
+
+
+def run_job(spec: dict[str, Any], run_dir: str) -> dict[str, Any]:
+    """Train (learners, in ``run_dir``; resumes), then test on the held-out seeds; returns the result.
+
+    The result goes back to the caller, which writes it: on a cluster without shared storage the
+    driver still gets every result."""
+    from ..agents.dqn import train
+    from ..agents.policy import GreedyAgent
+    from ..evaluation import run_episodes
+    from ..experiment import learning_curves
+    from ..planners import make_planner
+
+    job = JobSpec.from_dict(spec)
+    started = time.monotonic()
+    scenario = job.scenario_config()
+    curve = None
+    if job.learns:
+        train(job.dqn_config(), run_dir, progress=False)
+        policy = GreedyAgent.from_checkpoint(run_dir, expect_agent=job.method)
+        curve = learning_curves({(job.method, job.seed): Path(run_dir)}, block=job.curve_block)
+    else:
+        planner = make_planner(job.method, scenario)
+
+        def policy(obs, infos, rng):
+            return planner.batch(obs, infos)
+
+    evaluation = run_episodes(policy, job.test_episodes, seed=job.test_seed, num_envs=min(64, job.test_episodes),
+                              config=scenario, policy_name=job.method, progress=False)
+    return {"id": job.id, "spec": job.to_dict(), "test_seed": job.test_seed, "evaluation": evaluation.to_dict(),
+            "curve": curve,
+            # where and how long: not part of the result proper (two runs of a spec differ only here)
+            "run": {"host": socket.gethostname(), "pid": os.getpid(), "wall_s": time.monotonic() - started}}

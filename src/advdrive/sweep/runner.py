@@ -1,0 +1,101 @@
+"""Run a sweep: skip finished jobs, run the rest on a backend, write each result as it arrives.
+
+Layout of ``SWEEP_DIR`` (``<id>`` is ``method/p<prob>/seed<s>``)::
+
+    results/<id>.json   a finished job: spec, test episodes, learning curve (written atomically)
+    failed/<id>.json    a failed job: its error and traceback (removed when a rerun succeeds)
+    runs/<id>/          a learner's training run (checkpoints, episode log): a killed job resumes here
+
+A job is finished exactly when its result file exists, so rerunning the same command runs only what
+is missing or failed. The driver writes every file from what the jobs return.
+"""
+
+from __future__ import annotations
+
+import json
+import sys
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+from ..agents.checkpoint import write_text_atomic
+from .backends import Backend, JobFailure
+from .jobs import JobSpec, run_job
+
+
+def result_path(out: Path, spec: JobSpec) -> Path:
+    return Path(out) / "results" / f"{spec.id}.json"
+
+
+def failed_path(out: Path, spec: JobSpec) -> Path:
+    return Path(out) / "failed" / f"{spec.id}.json"
+
+
+def run_path(out: Path, spec: JobSpec) -> Path:
+    return Path(out) / "runs" / spec.id
+
+
+@dataclass
+class SweepReport:
+    skipped: list[str] = field(default_factory=list)  # finished before this call
+    ran: list[str] = field(default_factory=list)  # finished in this call
+    failed: dict[str, JobFailure] = field(default_factory=dict)
+
+    @property
+    def ok(self) -> bool:
+        return not self.failed
+
+
+def read_result(out: Path, spec: JobSpec) -> dict[str, Any] | None:
+    """The job's result, or None when it has none (a file that does not parse counts as none)."""
+    try:
+        return json.loads(result_path(out, spec).read_text())
+    except (FileNotFoundError, json.JSONDecodeError):
+        return None
+
+
+def finished_jobs(out: Path, specs: Sequence[JobSpec]) -> set[str]:
+    """The ids of jobs with a result. A result made with other settings under the same id would be
+    silently reused: that is refused instead."""
+    finished = set()
+    for spec in specs:
+        result = read_result(out, spec)
+        if result is None:
+            continue
+        finished.add(spec.id)
+        if result.get("spec") != spec.to_dict():
+            saved, asked = result.get("spec") or {}, spec.to_dict()
+            diff = ", ".join(k for k in sorted(set(saved) | set(asked)) if saved.get(k) != asked.get(k))
+            raise ValueError(f"{out} holds a result of {spec.id} made with other settings ({diff}); "
+                             f"rerun with the same settings, or choose another --out")
+    return finished
+
+
+def run_sweep(specs: Sequence[JobSpec], out_dir: str | Path, backend: Backend, *,
+              job: Callable[[dict[str, Any], str], dict[str, Any]] = run_job, progress: bool = True) -> SweepReport:
+    """Run every job of ``specs`` that has no result yet; returns what was skipped, ran and failed."""
+    from tqdm.auto import tqdm
+
+    out = Path(out_dir).resolve()  # absolute: workers (Ray) may start elsewhere
+    finished = finished_jobs(out, specs)
+    report = SweepReport(skipped=[s.id for s in specs if s.id in finished])
+    todo = [s for s in specs if s.id not in finished]
+    bar = tqdm(total=len(todo), desc="sweep jobs", unit="job", disable=not progress or not todo)
+    for i, outcome in backend.run(job, [(s.to_dict(), str(run_path(out, s))) for s in todo]):
+        spec = todo[i]
+        if isinstance(outcome, JobFailure):
+            write_text_atomic(failed_path(out, spec), json.dumps(
+                {"id": spec.id, "spec": spec.to_dict(), "error": outcome.error, "traceback": outcome.traceback},
+                indent=2))
+            report.failed[spec.id] = outcome
+            if progress:  # now, not only at the end of a long sweep
+                bar.write(f"failed: {spec.id}: {outcome.error}", file=sys.stderr)
+        else:
+            write_text_atomic(result_path(out, spec), json.dumps(outcome))
+            failed_path(out, spec).unlink(missing_ok=True)
+            report.ran.append(spec.id)
+        bar.update(1)
+        bar.set_postfix(failed=len(report.failed), refresh=False)
+    bar.close()
+    return report

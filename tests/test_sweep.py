@@ -1,0 +1,233 @@
+"""``advdrive sweep``: tiny sweeps on the local pool and on Ray agree; a killed sweep resumes without
+rerunning finished jobs; a failing job is reported while the rest complete; the statistics match
+hand-computed values."""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import matplotlib.image
+import pytest
+
+from advdrive.agents.dqn import DQNConfig, read_log, train
+from advdrive.config import ScenarioConfig
+from advdrive.experiment import Budget, train_agents
+from advdrive.sweep import LocalBackend, make_backend, make_specs, run_job, run_sweep, write_summary
+from advdrive.sweep.cli import register
+from advdrive.sweep.runner import failed_path, result_path, run_path
+from advdrive.sweep.stats import bootstrap_ci, describe, iqm
+
+# Tiny on purpose: untrained agents must not run 8,000-step episodes, and the buffer is small so that
+# learning starts within 20 episodes; frequent checkpoints give a killed training something to resume.
+SHORT = ScenarioConfig(max_steps=200)
+TINY_DQN = {"buffer_size": 2000, "learning_starts": 200, "checkpoint_minutes": 0.002}
+TINY = {"train_episodes": 20, "test_episodes": 8, "scenario": SHORT, "dqn": TINY_DQN, "curve_block": 10}
+CLI_TINY = ["--episodes", "20", "--test-episodes", "8", "--set", "max_steps=200", "--curve-block", "10",
+            *(a for k, v in TINY_DQN.items() for a in ("--hp", f"{k}={v}"))]
+
+
+def tiny_specs(methods=("ours-p1", "p1"), seeds=(0, 1), probs=(0.0, 0.02)):
+    return make_specs(list(methods), list(seeds), list(probs), **TINY)
+
+
+def results_of(out: Path, specs) -> dict[str, dict]:
+    """Each job's result without its ``run`` record (host, pid, wall time: the only part that may differ)."""
+    out_ = {}
+    for spec in specs:
+        result = json.loads(result_path(out, spec).read_text())
+        result.pop("run")
+        out_[spec.id] = result
+    return out_
+
+
+@pytest.fixture(scope="module")
+def local_sweep(tmp_path_factory):
+    out = tmp_path_factory.mktemp("local")
+    specs = tiny_specs()
+    report = run_sweep(specs, out, LocalBackend(workers=2), progress=False)
+    assert report.ok and len(report.ran) == len(specs) == 8 and not report.skipped
+    return out, specs
+
+
+# ---- backends ----------------------------------------------------------------------------------
+def test_local_and_ray_give_the_same_results(local_sweep, tmp_path):
+    ray = pytest.importorskip("ray")
+    out, specs = local_sweep
+    ray.init(num_cpus=2, include_dashboard=False)
+    try:
+        backend = make_backend(ray=True)
+        assert backend.describe().startswith("ray")
+        report = run_sweep(specs, tmp_path, backend, progress=False)
+        backend.close()  # Ray was started by the test, not the backend: it stays up
+        assert ray.is_initialized()
+    finally:
+        ray.shutdown()
+    assert report.ok and len(report.ran) == len(specs)
+    assert results_of(tmp_path, specs) == results_of(out, specs)
+
+
+def test_result_files_hold_the_test_episodes_and_curves(local_sweep):
+    out, specs = local_sweep
+    for spec in specs:
+        result = json.loads(result_path(out, spec).read_text())
+        assert result["spec"] == spec.to_dict() and result["id"] == spec.id
+        ev = result["evaluation"]
+        assert len(ev["per_episode"]["outcome"]) == 8 and ev["seed"] == 10_000 + 1000 * spec.seed
+        assert ev["config"]["adversary_lane_change_prob"] == spec.adversary_prob
+        if spec.learns:
+            assert [c["episodes"] for c in result["curve"]] == [10, 20]
+            assert len(read_log(run_path(out, spec))) == 20
+        else:
+            assert result["curve"] is None and not run_path(out, spec).exists()
+
+
+def test_ray_missing_is_a_clear_message(monkeypatch):
+    monkeypatch.setitem(sys.modules, "ray", None)  # `import ray` raises ImportError
+    with pytest.raises(ValueError, match=r"Ray is not installed: pip install 'advdrive\[ray\]'"):
+        make_backend(ray=True)
+    with pytest.raises(ValueError, match="--address .* --ray"):
+        make_backend(address="head:6379")
+
+
+def test_unknown_methods_and_bad_settings_are_refused():
+    with pytest.raises(ValueError, match="ours-p2.*choose from ours-p1, ours-p3, primitive, p1, p2, p3"):
+        make_specs(["ours-p2"], [0], [0.01], train_episodes=10, test_episodes=5)
+    with pytest.raises(ValueError, match="unknown DQNConfig field 'batchsize'"):
+        make_specs(["primitive"], [0], [0.01], train_episodes=10, test_episodes=5, dqn={"batchsize": 8})
+    with pytest.raises(ValueError, match="come from the sweep"):
+        make_specs(["primitive"], [0], [0.01], train_episodes=10, test_episodes=5, dqn={"seed": 3})
+
+
+def test_rerun_with_other_settings_is_refused(local_sweep):
+    out, _ = local_sweep
+    other = make_specs(["p1"], [0], [0.02], **{**TINY, "test_episodes": 9})
+    with pytest.raises(ValueError, match=r"p1/p0.02/seed0 made with other settings \(test_episodes\)"):
+        run_sweep(other, out, LocalBackend(1), progress=False)
+
+
+# ---- resume after a kill -----------------------------------------------------------------------
+def test_killed_sweep_reruns_only_unfinished_jobs(local_sweep, tmp_path):
+    ref_out, ref_specs = local_sweep
+    specs = [s for s in ref_specs if s.adversary_prob == 0.02]  # ours-p1 seeds 0, 1, then p1 seeds 0, 1
+    first, second = specs[0], specs[1]
+    cmd = [sys.executable, "-m", "advdrive.sweep", "--methods", "ours-p1,p1", "--seeds", "2", "--adversary-prob",
+           "0.02", *CLI_TINY, "--workers", "1", "--no-progress", "--out", str(tmp_path)]
+    proc = subprocess.Popen(cmd, start_new_session=True, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE)
+    deadline = time.monotonic() + 120
+    # kill once the first job is done and the second has checkpointed part of its training
+    while not (result_path(tmp_path, first).is_file() and (run_path(tmp_path, second) / "checkpoint").is_dir()):
+        assert proc.poll() is None, proc.stderr.read().decode()
+        assert time.monotonic() < deadline
+        time.sleep(0.02)
+    os.killpg(proc.pid, signal.SIGKILL)
+    proc.wait()
+    assert not result_path(tmp_path, second).exists()  # killed part way
+    assert len((run_path(tmp_path, second) / "episodes.csv").read_text().splitlines()) < 1 + 20
+    finished = {s.id: result_path(tmp_path, s).stat() for s in specs if result_path(tmp_path, s).is_file()}
+    assert first.id in finished
+
+    report = run_sweep(specs, tmp_path, LocalBackend(workers=1), progress=False)
+    assert sorted(report.skipped) == sorted(finished) and report.ok
+    assert sorted(report.ran) == sorted(s.id for s in specs if s.id not in finished)
+    for job_id, before in finished.items():  # finished jobs were not rerun: their files are untouched
+        after = result_path(tmp_path, next(s for s in specs if s.id == job_id)).stat()
+        assert (after.st_ino, after.st_mtime_ns) == (before.st_ino, before.st_mtime_ns)
+    # the resumed training ends where the uninterrupted one did
+    assert results_of(tmp_path, specs) == results_of(ref_out, specs)
+    assert read_log(run_path(tmp_path, second)) == read_log(run_path(ref_out, second))
+
+    # the command line: everything finished, nothing runs, the summary is written
+    parser = argparse.ArgumentParser()
+    register(parser.add_subparsers())
+    args = parser.parse_args(["sweep", "--methods", "ours-p1,p1", "--seeds", "2", "--adversary-prob", "0.02",
+                              *CLI_TINY, "--no-progress", "--out", str(tmp_path)])
+    assert args.func(args) == 0
+    assert "| ours-p1 | 0.02 | 2 |" in (tmp_path / "summary.md").read_text()
+
+
+# ---- failures ----------------------------------------------------------------------------------
+def flaky_job(spec: dict, run_dir: str) -> dict:
+    """The sweep's job, except that P2 raises (a test hook: imported by the spawned workers)."""
+    if spec["method"] == "p2":
+        raise RuntimeError("p2 is broken today")
+    return run_job(spec, run_dir)
+
+
+def test_failing_job_is_reported_and_the_rest_complete(tmp_path):
+    specs = make_specs(["p1", "p2", "p3"], [0], [0.02], **TINY)
+    report = run_sweep(specs, tmp_path, LocalBackend(workers=2), job=flaky_job, progress=False)
+    assert sorted(report.ran) == ["p1/p0.02/seed0", "p3/p0.02/seed0"]
+    assert list(report.failed) == ["p2/p0.02/seed0"]
+    assert report.failed["p2/p0.02/seed0"].error == "RuntimeError: p2 is broken today"
+    p2 = specs[1]
+    record = json.loads(failed_path(tmp_path, p2).read_text())
+    assert "p2 is broken today" in record["traceback"] and "flaky_job" in record["traceback"]
+    assert not result_path(tmp_path, p2).exists()
+    summary = write_summary(tmp_path, specs)
+    assert summary["missing"] == ["p2/p0.02/seed0"]
+    assert "Missing (failed or not run): p2/p0.02/seed0" in (tmp_path / "summary.md").read_text()
+
+    again = run_sweep(specs, tmp_path, LocalBackend(workers=2), progress=False)  # fixed: only p2 reruns
+    assert again.ran == ["p2/p0.02/seed0"] and sorted(again.skipped) == ["p1/p0.02/seed0", "p3/p0.02/seed0"]
+    assert again.ok and result_path(tmp_path, p2).is_file() and not failed_path(tmp_path, p2).exists()
+
+
+# ---- summary -----------------------------------------------------------------------------------
+def test_summary_files_and_figures(local_sweep, tmp_path):
+    out, specs = local_sweep
+    summary = write_summary(out, specs)
+    rows = {(r["method"], r["adversary_prob"]): r for r in summary["rows"]}
+    assert set(rows) == {(m, p) for m in ("ours-p1", "p1") for p in (0.0, 0.02)} and not summary["missing"]
+    row = rows[("p1", 0.02)]
+    per_seed = [100 * json.loads(result_path(out, s).read_text())["evaluation"]["rates"]["collision"]["rate"]
+                for s in specs if (s.method, s.adversary_prob) == ("p1", 0.02)]
+    assert row["collision"]["per_seed"] == per_seed
+    assert row["collision"]["mean"] == pytest.approx(sum(per_seed) / 2)
+    assert row["collision"]["mean_low"] <= row["collision"]["mean"] <= row["collision"]["mean_high"]
+    md = (out / "summary.md").read_text()
+    assert "| p1 | 0.02 | 2 |" in md and "| ours-p1 | 0 | 2 |" in md
+    assert len((out / "summary.csv").read_text().splitlines()) == 1 + 4 * 5
+    assert json.loads((out / "summary.json").read_text())["statistics"]["resamples"] == 10_000
+    assert matplotlib.image.imread(out / "robustness.png").shape[:2] == (480, 1320)
+    assert matplotlib.image.imread(out / "learning_curves.png").shape[1] == 2 * 540
+    curves = (out / "learning_curves.csv").read_text().splitlines()
+    assert curves[0].startswith("method,adversary_prob,episodes,seeds,collision_mean")
+    assert len(curves) == 1 + 2 * 2  # ours-p1 at two probabilities, two blocks each
+
+
+def test_iqm_hand_computed():
+    assert iqm([0.1, 0.2, 0.3, 0.4]) == pytest.approx(0.25)  # n = 4: drop 1 each end, mean of 0.2 and 0.3
+    assert iqm([0, 1, 2, 3, 100]) == pytest.approx(2.0)  # n = 5: floor(5/4) = 1 each end: mean of 1, 2, 3
+    assert iqm([1, 2, 9]) == pytest.approx(4.0)  # n = 3: floor(3/4) = 0, the plain mean
+    assert iqm([8, 1, 7, 2, 6, 3, 5, 4]) == pytest.approx(4.5)  # n = 8: drop 2 each end: mean of 3, 4, 5, 6
+
+
+def test_bootstrap_ci_hand_computed():
+    # Means of 4 draws from {0.1, 0.2, 0.3, 0.4}: P(0.1) = 1/256, P(0.125) = 4/256, P(0.15) = 10/256, so
+    # the cumulative probability passes 2.5% inside the atom at 0.15 (1.95% -> 5.86%); by symmetry the
+    # 97.5th percentile is 0.35.
+    assert bootstrap_ci([0.1, 0.2, 0.3, 0.4]) == pytest.approx((0.15, 0.35))
+    # Means of 3 draws from {0, 0, 1}: P(mean = 0) = 8/27 > 2.5% and P(mean = 1) = 1/27 = 3.7% > 2.5%.
+    assert bootstrap_ci([0, 0, 1]) == pytest.approx((0.0, 1.0))
+    assert bootstrap_ci([3.0]) == (3.0, 3.0)  # one seed: the point
+    assert bootstrap_ci([2.0, 2.0, 2.0], iqm) == (2.0, 2.0)
+    low, high = bootstrap_ci([0, 1, 2, 3, 100], iqm)
+    assert 0 <= low <= 2.0 <= high <= 100
+    d = describe([0.1, 0.2, 0.3, 0.4])
+    assert (d["n"], d["mean"], d["iqm"]) == (4, pytest.approx(0.25), pytest.approx(0.25))
+
+
+# ---- reproduce uses the local backend ----------------------------------------------------------
+def test_train_agents_runs_on_the_local_pool(tmp_path):
+    budget = Budget("tiny", 20, 5)
+    runs = train_agents(["primitive", "ours-p1"], budget, [0], tmp_path, SHORT, workers=2, progress=False)
+    assert set(runs) == {("primitive", 0), ("ours-p1", 0)}
+    train(DQNConfig(agent="primitive", seed=0, episodes=20, scenario=SHORT), tmp_path / "alone", progress=False)
+    assert read_log(runs[("primitive", 0)]) == read_log(tmp_path / "alone")  # the pool trains as a plain call does
