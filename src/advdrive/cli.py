@@ -151,12 +151,13 @@ def _number_or_text(raw: str):
 def cmd_reproduce(args: argparse.Namespace) -> int:
     from .experiment import reproduce
 
-    table = reproduce(full=args.full, seeds=list(range(args.seeds)), out_dir=args.out, runs_dir=args.runs,
+    out = args.out or ("results/full" if args.full else "results")
+    table = reproduce(full=args.full, seeds=list(range(args.seeds)), out_dir=out, runs_dir=args.runs,
                       workers=args.workers, human_records=args.human, scenario=parse_overrides(args.set))
     from .experiment import table1_markdown
 
     print(table1_markdown(table))
-    print(f"wrote {args.out}/table1.md (.csv, .json), {args.out}/figure2.png (.csv) in "
+    print(f"wrote {out}/table1.md (.csv, .json), {out}/figure2.png (.csv) in "
           f"{table['wall_s']['total'] / 60:.1f} min (training {table['wall_s']['train'] / 60:.1f} min)")
     return 0
 
@@ -207,7 +208,7 @@ def build_parser() -> argparse.ArgumentParser:
     rp.add_argument("--full", action="store_true",
                     help="the paper's protocol: 10,000 training episodes per agent, 1,000 test episodes per method")
     rp.add_argument("--seeds", type=_positive_int, default=1, help="training seeds per agent")
-    rp.add_argument("--out", default="results")
+    rp.add_argument("--out", help="where Table 1 and Figure 2 go (default results/, with --full results/full/)")
     rp.add_argument("--runs", default="runs", help="where training runs live (resumed when rerun)")
     rp.add_argument("--workers", type=_positive_int, help="training runs at a time (default: the cores)")
     rp.add_argument("--human", default="results/human/sessions.jsonl", help="recorded human sessions, if any")
