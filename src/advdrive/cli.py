@@ -116,14 +116,8 @@ def cmd_evaluate(args: argparse.Namespace) -> int:
 def cmd_train(args: argparse.Namespace) -> int:
     from .agents import DQNConfig, train
 
-    overrides = {}
-    for pair in args.hp:
-        key, sep, raw = pair.partition("=")
-        if not sep:
-            raise ValueError(f"--hp takes KEY=VALUE, got {pair!r}")
-        overrides[key] = json.loads(raw) if raw[:1] in "[{" else _number_or_text(raw)
     cfg = DQNConfig.from_dict({"agent": args.agent, "episodes": args.episodes, "seed": args.seed,
-                               "scenario": parse_overrides(args.set), **overrides})
+                               "scenario": parse_overrides(args.set), **parse_hp(args.hp)})
     started = time.perf_counter()
     try:
         log = train(cfg, args.out)
@@ -139,13 +133,18 @@ def cmd_train(args: argparse.Namespace) -> int:
     return 0
 
 
-def _number_or_text(raw: str):
-    for kind in (int, float):
+def parse_hp(pairs: list[str]) -> dict:
+    """``["batch_size=64", "hidden_sizes=[64,64]"]`` -> DQNConfig overrides (JSON values, else text)."""
+    out = {}
+    for pair in pairs:
+        key, sep, raw = pair.partition("=")
+        if not sep:
+            raise ValueError(f"--hp takes KEY=VALUE, got {pair!r}")
         try:
-            return kind(raw)
-        except ValueError:
-            pass
-    return raw
+            out[key] = json.loads(raw)  # numbers, lists, true/false
+        except json.JSONDecodeError:
+            out[key] = raw
+    return out
 
 
 def cmd_reproduce(args: argparse.Namespace) -> int:

@@ -3,10 +3,10 @@
 from __future__ import annotations
 
 import argparse
-import json
 import sys
 from pathlib import Path
-from typing import Any
+
+from ..cli import _positive_int
 
 DEFAULT_METHODS = "ours-p1,primitive,p1,p2,p3"
 DEFAULT_PROBS = "0,0.005,0.01,0.02"
@@ -43,7 +43,7 @@ def register(subparsers) -> None:
 
 
 def cmd_sweep(args: argparse.Namespace) -> int:
-    from ..cli import parse_overrides  # lazy: advdrive.cli imports this module to register the command
+    from ..cli import parse_hp, parse_overrides  # lazy: advdrive.cli imports this module to register the command
     from .backends import make_backend
     from .jobs import make_specs
     from .report import write_summary
@@ -52,9 +52,10 @@ def cmd_sweep(args: argparse.Namespace) -> int:
     if any(p.partition("=")[0] == "adversary_lane_change_prob" for p in args.set):
         raise ValueError("the adversary probability is swept: give it with --adversary-prob, not --set")
     scenario = parse_overrides(args.set)
+    # every spec is validated before a backend starts
     specs = make_specs(_names(args.methods), list(range(args.seeds)), _probs(args.adversary_prob),
                        train_episodes=args.episodes, test_episodes=args.test_episodes, scenario=scenario,
-                       dqn=_hp(args.hp), curve_block=args.curve_block)  # every spec validated before a backend starts
+                       dqn=parse_hp(args.hp), curve_block=args.curve_block)
     out = Path(args.out)
     finished = finished_jobs(out.resolve(), specs)  # refuses results of other settings before Ray starts
     backend = make_backend(ray=args.ray, address=args.address, workers=args.workers)
@@ -85,24 +86,3 @@ def _probs(text: str) -> list[float]:
         return [float(p) for p in _names(text)]
     except ValueError:
         raise ValueError(f"--adversary-prob takes comma-separated numbers, got {text!r}") from None
-
-
-def _hp(pairs: list[str]) -> dict[str, Any]:
-    """``["batch_size=64", "hidden_sizes=[64,64]"]`` -> DQNConfig overrides (checked by make_specs)."""
-    out: dict[str, Any] = {}
-    for pair in pairs:
-        key, sep, raw = pair.partition("=")
-        if not sep:
-            raise ValueError(f"--hp takes KEY=VALUE, got {pair!r}")
-        try:
-            out[key] = json.loads(raw)  # numbers, lists, true/false
-        except json.JSONDecodeError:
-            out[key] = raw
-    return out
-
-
-def _positive_int(text: str) -> int:
-    value = int(text)
-    if value < 1:
-        raise argparse.ArgumentTypeError(f"must be a positive integer, got {text}")
-    return value
