@@ -5,13 +5,12 @@ from __future__ import annotations
 import argparse
 import dataclasses
 import json
-import os
 import sys
-import tempfile
 import time
 from pathlib import Path
 
 from .config import ScenarioConfig
+from .files import write_text_atomic
 
 
 def parse_overrides(pairs: list[str]) -> ScenarioConfig:
@@ -37,17 +36,8 @@ def parse_overrides(pairs: list[str]) -> ScenarioConfig:
     return ScenarioConfig.from_dict(values)
 
 
-def write_atomic(path: Path, text: str) -> None:
-    """Write, then rename over the target: a crash never leaves half a file."""
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
-    with os.fdopen(fd, "w") as f:
-        f.write(text)
-    os.replace(tmp, path)
-
-
 def write_json_atomic(path: Path, data: dict) -> None:
-    write_atomic(path, json.dumps(data, indent=2))
+    write_text_atomic(path, json.dumps(data, indent=2))
 
 
 def cmd_simulate(args: argparse.Namespace) -> int:
@@ -108,7 +98,7 @@ def cmd_evaluate(args: argparse.Namespace) -> int:
     if args.out:
         data = results[0].to_dict() if len(results) == 1 else {r.policy: r.to_dict() for r in results}
         write_json_atomic(Path(args.out), data)
-        write_atomic(Path(args.out).with_suffix(".md"), format_table(results) + "\n")
+        write_text_atomic(Path(args.out).with_suffix(".md"), format_table(results) + "\n")
         print(f"wrote {args.out} and {Path(args.out).with_suffix('.md')}")
     return 0
 

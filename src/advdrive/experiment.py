@@ -18,10 +18,10 @@ from typing import Any
 
 import numpy as np
 
-from .agents.checkpoint import write_text_atomic
 from .agents.dqn import AGENTS, DQNConfig, read_log, train
 from .config import ScenarioConfig
 from .evaluation import OUTCOMES, EvaluationResult, Rate, run_episodes
+from .files import save_figure_atomic, write_text_atomic
 
 # Table 1 of the paper: collision %, success %, average speed (km/h)
 PAPER_TABLE1: dict[str, tuple[float, float, float]] = {
@@ -213,10 +213,7 @@ def figure2(curves: list[dict[str, Any]], path: Path, budget: Budget) -> None:
         ax.grid(alpha=0.3)
         ax.legend()
     fig.suptitle(f"Learning curves ({budget.name} budget; the paper's Figure 2)")
-    tmp = path.with_name(f".{path.name}.tmp.png")
-    fig.savefig(tmp, dpi=120)
-    plt.close(fig)
-    os.replace(tmp, path)
+    save_figure_atomic(fig, path)
 
 
 def curves_csv(curves: list[dict[str, Any]]) -> str:

@@ -15,6 +15,7 @@ if a crash falls between the two renames, ``checkpoint.old/`` is still complete 
 from __future__ import annotations
 
 import csv
+import io
 import json
 import os
 import shutil
@@ -27,6 +28,8 @@ import torch
 from safetensors import SafetensorError, safe_open
 from safetensors.numpy import save_file as save_numpy
 from safetensors.torch import save_file as save_torch
+
+from ..files import write_text_atomic
 
 if TYPE_CHECKING:
     from .dqn import DQNConfig, Trainer
@@ -185,14 +188,11 @@ def write_log_csv(run_dir: Path, rows: list[dict[str, Any]]) -> None:
     """The log as of the checkpoint (rows an interrupted run wrote after it are dropped)."""
     from .dqn import LOG_FIELDS
 
-    run_dir.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(dir=run_dir, prefix=".episodes.", suffix=".tmp")
-    with os.fdopen(fd, "w", newline="") as f:
-        writer = csv.DictWriter(f, fieldnames=LOG_FIELDS)
-        writer.writeheader()
-        writer.writerows(rows)
-    os.chmod(tmp, 0o644)
-    os.replace(tmp, run_dir / "episodes.csv")
+    buf = io.StringIO()
+    writer = csv.DictWriter(buf, fieldnames=LOG_FIELDS)
+    writer.writeheader()
+    writer.writerows(rows)
+    write_text_atomic(run_dir / "episodes.csv", buf.getvalue())
 
 
 def append_log_row(run_dir: Path, row: dict[str, Any]) -> None:
@@ -200,12 +200,3 @@ def append_log_row(run_dir: Path, row: dict[str, Any]) -> None:
 
     with open(run_dir / "episodes.csv", "a", newline="") as f:
         csv.DictWriter(f, fieldnames=LOG_FIELDS).writerow(row)
-
-
-def write_text_atomic(path: Path, text: str) -> None:
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
-    with os.fdopen(fd, "w") as f:
-        f.write(text)
-    os.chmod(tmp, 0o644)
-    os.replace(tmp, path)

@@ -305,14 +305,15 @@ class Trainer:
         interrupted = _Interrupt()
         with interrupted:
             while len(self.log) < cfg.episodes and not interrupted.requested:
-                for row in self.step():
+                ended = self.step()
+                for row in ended:
                     recent.append(row)
                     bar.update(1)
                     if writer is not None:
                         for key in ("return", "length", "mean_speed_kmh", "planner_fraction", "epsilon"):
                             writer.add_scalar(f"episode/{key}", row[key], row["episode"])
                         writer.add_scalar("episode/collision", row["outcome"] == "collision", row["episode"])
-                if bar.n and recent and not bar.disable:
+                if ended and not bar.disable:  # the figures only change when an episode ends
                     rate = (self.env_steps - steps0) / max(time.monotonic() - t0, 1e-9)
                     bar.set_postfix(collision50=f"{sum(r['outcome'] == 'collision' for r in recent) / len(recent):.0%}",
                                     reward50=f"{np.mean([r['return'] for r in recent]):.2f}",

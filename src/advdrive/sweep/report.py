@@ -11,15 +11,14 @@ from __future__ import annotations
 import csv
 import io
 import json
-import os
 from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
-from ..agents.checkpoint import write_text_atomic
 from ..evaluation import OUTCOMES
+from ..files import save_figure_atomic, write_text_atomic
 from . import stats
 from .jobs import JobSpec, methods_allowed
 from .runner import read_result
@@ -106,13 +105,6 @@ def _pyplot():
     return plt
 
 
-def _save(fig, path: Path) -> None:
-    tmp = path.with_name(f".{path.name}.tmp.png")
-    fig.savefig(tmp, dpi=120)
-    _pyplot().close(fig)
-    os.replace(tmp, path)
-
-
 def _colours(methods: list[str]) -> dict[str, str]:
     palette = ("tab:blue", "tab:green", "tab:red", "tab:purple", "tab:orange", "tab:brown", "tab:gray")
     return {m: palette[i % len(palette)] for i, m in enumerate(methods_allowed()) if m in methods}
@@ -137,7 +129,7 @@ def robustness_figure(summary: dict[str, Any], path: Path) -> None:
                title=f"{metric.capitalize()} (mean over seeds, 95% bootstrap interval)")
         ax.grid(alpha=0.3)
         ax.legend()
-    _save(fig, path)
+    save_figure_atomic(fig, path)
 
 
 def curve_rows(specs: Sequence[JobSpec], results: Results) -> list[dict[str, Any]]:
@@ -176,7 +168,7 @@ def learning_figure(rows: list[dict[str, Any]], path: Path) -> None:
         ax.legend()
     axes[0][0].set_ylabel("collision % per block of training episodes")
     fig.suptitle("Learning curves: mean over seeds, 95% bootstrap band")
-    _save(fig, path)
+    save_figure_atomic(fig, path)
 
 
 def write_summary(out_dir: str | Path, specs: Sequence[JobSpec]) -> dict[str, Any]:

@@ -19,7 +19,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-from ..agents.checkpoint import write_text_atomic
+from ..files import write_text_atomic
 from .backends import Backend, JobFailure
 from .jobs import JobSpec, run_job
 
