@@ -15,7 +15,7 @@ def _saved(tmp_path, cfg=None):
     cfg = cfg or DQNConfig(agent="ours-p1", hidden_sizes=(16, 8))
     net = q_network(500, cfg.n_actions, cfg.hidden_sizes)
     path = tmp_path / MODEL_FILE
-    save_model(path, net, cfg)
+    save_model(path, net.state_dict(), cfg.to_dict())
     return path, net, cfg
 
 

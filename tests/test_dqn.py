@@ -1,48 +1,122 @@
 """The DQN pieces: the TD update on an MDP with known Q-values, the target network, the epsilon
 schedule and the replay buffer."""
 
+import copy
+import dataclasses
+
 import numpy as np
 import pytest
 import torch
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from advdrive.agents import DQNConfig, Trainer
-from advdrive.agents.dqn import ReplayBuffer, dqn_update, epsilon_at, q_network, td_targets
+from advdrive.agents import DQNConfig, Trainer, load_model, train, train_seeds
+from advdrive.agents.dqn import (
+    ReplayBuffer,
+    StackedQ,
+    check_memory,
+    dqn_update,
+    epsilon_at,
+    fresh_networks,
+    make_optimizer,
+    q_network,
+    td_targets,
+)
 
 
-def test_td_update_converges_to_the_known_q_values_of_a_two_state_mdp():
-    # state A: action 0 ends with +1; action 1 moves to B with 0. State B: either action ends with +2.
-    # With gamma 0.9: Q(A,0) = 1, Q(A,1) = 0.9 * 2 = 1.8, Q(B,.) = 2.
+def _stack(*nets):
+    return StackedQ.from_networks(nets)
+
+
+def test_td_update_converges_to_the_known_q_values_of_two_mdps_learned_side_by_side():
+    # state A: action 0 ends with +1 (learner 1: +3); action 1 moves to B with 0. State B: either action
+    # ends with +2. With gamma 0.9: Q(A,0) = 1 (3), Q(A,1) = 0.9 * 2 = 1.8, Q(B,.) = 2.
     torch.manual_seed(0)
     a_state, b_state = [1.0, 0.0], [0.0, 1.0]
-    batch = {
-        "obs": torch.tensor([a_state, a_state, b_state, b_state]),
-        "actions": torch.tensor([0, 1, 0, 1]),
-        "rewards": torch.tensor([1.0, 0.0, 2.0, 2.0]),
-        "dones": torch.tensor([1.0, 0.0, 1.0, 1.0]),
-        "next_obs": torch.tensor([b_state, b_state, a_state, a_state]),
-    }
-    q, target = q_network(2, 2, hidden_sizes=()), q_network(2, 2, hidden_sizes=())
-    target.load_state_dict(q.state_dict())
-    opt = torch.optim.Adam(q.parameters(), lr=0.02)
+    one = {"obs": torch.tensor([a_state, a_state, b_state, b_state]), "actions": torch.tensor([0, 1, 0, 1]),
+           "rewards": torch.tensor([1.0, 0.0, 2.0, 2.0]), "dones": torch.tensor([1.0, 0.0, 1.0, 1.0]),
+           "next_obs": torch.tensor([b_state, b_state, a_state, a_state])}
+    batch = {k: torch.stack([v, v]) for k, v in one.items()}
+    batch["rewards"][1, 0] = 3.0
+    nets = [q_network(2, 2, hidden_sizes=()) for _ in range(2)]
+    online, target = _stack(*nets), _stack(*nets)
+    opt = torch.optim.Adam(online.parameters, lr=0.02)
     for step in range(3000):
-        dqn_update(q, target, opt, batch, gamma=0.9, max_grad_norm=10.0)
+        dqn_update(online, target, opt, batch, gamma=0.9, max_grad_norm=10.0)
         if step % 20 == 0:
-            target.load_state_dict(q.state_dict())
+            target.copy_from(online)
     with torch.no_grad():
-        values = q(torch.tensor([a_state, b_state]))
-    np.testing.assert_allclose(values.numpy(), [[1.0, 1.8], [2.0, 2.0]], atol=0.02)
+        values = online(torch.tensor([[a_state, b_state]] * 2))
+    np.testing.assert_allclose(values.numpy(), [[[1.0, 1.8], [2.0, 2.0]], [[3.0, 1.8], [2.0, 2.0]]], atol=0.02)
+
+
+def _reference_update(net, target, optimizer, batch, gamma, max_grad_norm):
+    """One unstacked network's DQN update, written with PyTorch's own pieces: the oracle."""
+    q_taken = net(batch["obs"]).gather(1, batch["actions"].unsqueeze(1)).squeeze(1)
+    with torch.no_grad():
+        y = batch["rewards"] + gamma * (1.0 - batch["dones"]) * target(batch["next_obs"]).max(dim=1).values
+    loss = torch.nn.functional.smooth_l1_loss(q_taken, y)
+    optimizer.zero_grad()
+    loss.backward()
+    torch.nn.utils.clip_grad_norm_(net.parameters(), max_grad_norm)
+    optimizer.step()
+
+
+def _random_batch(k, b=32, n_in=500, n_actions=5, seed=0):
+    g = torch.Generator().manual_seed(seed)
+    return {"obs": torch.rand(k, b, n_in, generator=g), "next_obs": torch.rand(k, b, n_in, generator=g),
+            "actions": torch.randint(0, n_actions, (k, b), generator=g),
+            "rewards": 10 * torch.randn(k, b, generator=g), "dones": (torch.rand(k, b, generator=g) < 0.2).float()}
+
+
+@pytest.mark.parametrize("max_grad_norm", [10.0, 0.05])  # 0.05: the clip binds, differently per learner
+def test_each_learners_stacked_update_equals_one_unstacked_networks_update(max_grad_norm):
+    cfgs = [DQNConfig(agent="ours-p1", seed=s) for s in (0, 1, 2, 3)]
+    nets = fresh_networks(cfgs)
+    online, target = StackedQ.from_networks(nets), StackedQ.from_networks(nets)
+    opt = make_optimizer(online, cfgs[0])
+    refs = [copy.deepcopy(n) for n in nets]
+    ref_targets = [copy.deepcopy(n) for n in nets]
+    ref_opts = [torch.optim.Adam(n.parameters(), lr=cfgs[0].learning_rate, fused=True) for n in refs]
+    for step in range(3):
+        batch = _random_batch(4, seed=step)
+        dqn_update(online, target, opt, batch, 0.99, max_grad_norm)
+        for k in range(4):
+            _reference_update(refs[k], ref_targets[k], ref_opts[k], {n: v[k] for n, v in batch.items()}, 0.99,
+                              max_grad_norm)
+    for k in range(4):
+        mine = online.state_dict(k)
+        for name, value in refs[k].state_dict().items():
+            torch.testing.assert_close(mine[name], value, atol=1e-6, rtol=0)
+
+
+def test_changing_one_learners_data_leaves_the_others_bit_identical():
+    cfgs = [DQNConfig(seed=s) for s in (0, 1, 2)]
+    runs = []
+    for poison in (False, True):
+        nets = fresh_networks(cfgs)
+        online, target = StackedQ.from_networks(nets), StackedQ.from_networks(nets)
+        opt = make_optimizer(online, cfgs[0])
+        for step in range(5):
+            batch = _random_batch(3, n_actions=4, seed=step)
+            if poison:  # learner 1 sees other data, with rewards large enough to make its clip bind
+                batch["obs"][1] = torch.rand(32, 500)
+                batch["rewards"][1] *= 1000
+            dqn_update(online, target, opt, batch, 0.99, 10.0)
+        runs.append([online.state_dict(k) for k in range(3)])
+    for k in (0, 2):
+        assert all(torch.equal(runs[0][k][n], runs[1][k][n]) for n in runs[0][k])
+    assert not all(torch.equal(runs[0][1][n], runs[1][1][n]) for n in runs[0][1])
 
 
 def test_td_targets_do_not_bootstrap_past_the_end_of_an_episode():
-    target = q_network(1, 2, hidden_sizes=())
+    net = q_network(1, 2, hidden_sizes=())
     with torch.no_grad():
-        target[0].weight.fill_(0.0)
-        target[0].bias.copy_(torch.tensor([3.0, 5.0]))
-    batch = {"rewards": torch.tensor([1.0, 1.0]), "dones": torch.tensor([0.0, 1.0]),
-             "next_obs": torch.zeros(2, 1)}
-    np.testing.assert_allclose(td_targets(target, batch, 0.5).numpy(), [1.0 + 0.5 * 5.0, 1.0])
+        net[0].weight.fill_(0.0)
+        net[0].bias.copy_(torch.tensor([3.0, 5.0]))
+    batch = {"rewards": torch.tensor([[1.0, 1.0]]), "dones": torch.tensor([[0.0, 1.0]]),
+             "next_obs": torch.zeros(1, 2, 1)}
+    np.testing.assert_allclose(td_targets(_stack(net), batch, 0.5).numpy(), [[1.0 + 0.5 * 5.0, 1.0]])
 
 
 def test_epsilon_falls_linearly_from_0_1_to_0_02_then_stays():
@@ -58,24 +132,49 @@ def test_epsilon_falls_linearly_from_0_1_to_0_02_then_stays():
 def test_target_network_copies_the_online_network_every_target_update_steps(tmp_path):
     cfg = DQNConfig(episodes=50, num_envs=1, target_update_steps=10, learning_starts=0, train_frequency=1,
                     buffer_size=500, batch_size=4, learning_rate=1e-2)
-    trainer = Trainer(cfg, tmp_path, progress=False)
-    trainer.obs, trainer.infos = trainer.env.reset(seed=0)
-    trainer.replay.start(trainer.obs.reshape(1, -1))
+    trainer = Trainer([cfg, dataclasses.replace(cfg, seed=1)], [tmp_path / "a", tmp_path / "b"], progress=False)
 
-    def same():
-        return all(torch.equal(a, b) for a, b in zip(trainer.q_net.state_dict().values(),
-                                                     trainer.target_net.state_dict().values(), strict=False))
+    def same(k):
+        return all(torch.equal(a, b) for a, b in zip(trainer.online.state_dict(k).values(),
+                                                     trainer.target.state_dict(k).values(), strict=True))
 
     syncs = 0
     for _ in range(60):
-        before = trainer.env_steps
         trainer.step()
-        if trainer.env_steps // 10 > before // 10:
-            assert same(), f"target not synced at env step {trainer.env_steps}"
-            syncs += 1
-        elif trainer.updates > 0 and trainer.env_steps % 10 != 0:
-            assert not same(), f"target synced off schedule at env step {trainer.env_steps}"
-    assert syncs >= 4
+        steps = trainer.vector_steps * cfg.num_envs
+        for k in range(2):
+            if steps % 10 == 0:
+                assert same(k), f"target not synced at env step {steps}"
+            else:
+                assert not same(k), f"target synced off schedule at env step {steps}"
+        syncs += steps % 10 == 0
+    assert syncs == 6
+
+
+def test_a_learner_in_a_stack_trains_exactly_as_it_does_alone(tmp_path):
+    small = dict(episodes=30, buffer_size=2_000, learning_starts=100, num_envs=4)
+    alone = train(DQNConfig(agent="ours-p1", seed=1, **small), tmp_path / "alone", progress=False)
+    logs = train_seeds([DQNConfig(agent="ours-p1", seed=s, **small) for s in (0, 1, 2)],
+                       [tmp_path / f"seed{s}" for s in (0, 1, 2)], progress=False)
+    assert logs[1] == alone
+    assert logs[0] != logs[1] != logs[2]
+    a, _ = load_model(tmp_path / "alone")
+    b, _ = load_model(tmp_path / "seed1")
+    for name, value in a.state_dict().items():  # baddbmm over 3 learners rounds like addmm over one
+        torch.testing.assert_close(b.state_dict()[name], value, atol=1e-6, rtol=0)
+
+
+def test_learners_in_one_stack_must_differ_only_by_seed(tmp_path):
+    with pytest.raises(ValueError, match="differ only by seed"):
+        train_seeds([DQNConfig(seed=0), DQNConfig(seed=1, batch_size=64)], [tmp_path / "a", tmp_path / "b"])
+    with pytest.raises(ValueError, match="distinct seeds"):
+        train_seeds([DQNConfig(seed=0), DQNConfig(seed=0)], [tmp_path / "a", tmp_path / "b"])
+
+
+def test_more_learners_than_memory_holds_are_refused_before_any_work():
+    with pytest.raises(ValueError, match=r"16 learner\(s\).*GiB of replay memory.*fewer seeds"):
+        check_memory(DQNConfig(), 16, available=24 * 2**30)
+    check_memory(DQNConfig(), 8, available=24 * 2**30)
 
 
 def test_config_rejects_bad_values_and_unknown_keys():

@@ -10,7 +10,7 @@ import numpy as np
 import pytest
 import torch
 
-from advdrive.agents import DQNConfig, load_model, read_log, train
+from advdrive.agents import DQNConfig, load_model, read_log, train, train_seeds
 from advdrive.agents.checkpoint import STATE_FILE
 
 SMALL = dict(episodes=40, buffer_size=2_000, learning_starts=100, num_envs=4, checkpoint_minutes=0.002)
@@ -21,32 +21,81 @@ def _weights(run_dir):
     return {k: v.clone() for k, v in net.state_dict().items()}
 
 
+def _kill_part_way(script: str, watch: list) -> None:
+    """Run ``script`` in a subprocess and SIGKILL it once every dir of ``watch`` has a checkpoint and a
+    dozen logged episodes."""
+    proc = subprocess.Popen([sys.executable, "-c", script], env=dict(os.environ, PYTHONHASHSEED="0"))
+    deadline = time.monotonic() + 120
+
+    def ready(d):
+        log = d / "episodes.csv"
+        return (d / "checkpoint" / STATE_FILE).exists() and log.exists() and len(log.read_text().splitlines()) > 12
+
+    while time.monotonic() < deadline and not all(ready(d) for d in watch):
+        time.sleep(0.05)
+    proc.send_signal(signal.SIGKILL)
+    proc.wait()
+
+
+def _assert_same_run(a, b, exact=True):
+    assert read_log(a) == read_log(b)
+    wa, wb = _weights(a), _weights(b)
+    assert wa.keys() == wb.keys()
+    for k in wa:
+        if exact:
+            assert torch.equal(wa[k], wb[k]), k
+        else:  # one learner alone against the same learner in a stack: rounding of baddbmm only
+            torch.testing.assert_close(wa[k], wb[k], atol=1e-6, rtol=0)
+
+
 @pytest.mark.parametrize("agent", ["primitive", "ours-p1"])
 def test_killed_run_resumes_to_the_same_weights_and_log(tmp_path, agent):
     cfg = DQNConfig(agent=agent, seed=3, **SMALL)
     train(cfg, tmp_path / "straight", progress=False)
 
     resumed = tmp_path / "resumed"
-    script = (f"from advdrive.agents import DQNConfig, train; "
-              f"train(DQNConfig(agent={agent!r}, seed=3, **{SMALL!r}), {str(resumed)!r}, progress=False)")
-    proc = subprocess.Popen([sys.executable, "-c", script], env=dict(os.environ, PYTHONHASHSEED="0"))
-    deadline = time.monotonic() + 120
-    while time.monotonic() < deadline:  # kill once a checkpoint exists and a dozen episodes are logged
-        log = resumed / "episodes.csv"
-        if (resumed / "checkpoint" / STATE_FILE).exists() and log.exists() and len(log.read_text().splitlines()) > 12:
-            break
-        time.sleep(0.05)
-    proc.send_signal(signal.SIGKILL)
-    proc.wait()
+    _kill_part_way(f"from advdrive.agents import DQNConfig, train; "
+                   f"train(DQNConfig(agent={agent!r}, seed=3, **{SMALL!r}), {str(resumed)!r}, progress=False)",
+                   [resumed])
     killed_rows = len(read_log(resumed)) if (resumed / "episodes.csv").exists() else 0
     assert 0 < killed_rows < cfg.episodes, "the kill must land part way"
-
     train(cfg, resumed, progress=False)
-    assert read_log(resumed) == read_log(tmp_path / "straight")
-    a, b = _weights(tmp_path / "straight"), _weights(resumed)
-    assert a.keys() == b.keys()
-    for k in a:
-        assert torch.equal(a[k], b[k]), k
+    _assert_same_run(tmp_path / "straight", resumed)
+
+
+SEEDS = (0, 1, 2)
+
+
+def _group(agent):
+    return [DQNConfig(agent=agent, seed=s, **SMALL) for s in SEEDS]
+
+
+def test_killed_batched_run_resumes_to_the_same_weights_and_logs(tmp_path):
+    straight = [tmp_path / "straight" / f"seed{s}" for s in SEEDS]
+    train_seeds(_group("ours-p1"), straight, progress=False)
+    resumed = [tmp_path / "resumed" / f"seed{s}" for s in SEEDS]
+    _kill_part_way(f"from advdrive.agents import DQNConfig, train_seeds; "
+                   f"train_seeds([DQNConfig(agent='ours-p1', seed=s, **{SMALL!r}) for s in {SEEDS!r}], "
+                   f"{[str(d) for d in resumed]!r}, progress=False)", resumed)
+    rows = [len(read_log(d)) for d in resumed]
+    assert all(0 < r < SMALL["episodes"] for r in rows), f"the kill must land part way, got {rows}"
+    train_seeds(_group("ours-p1"), resumed, progress=False)
+    for a, b in zip(straight, resumed, strict=True):
+        _assert_same_run(a, b)
+
+
+def test_learners_checkpointed_at_different_steps_resume_apart_and_end_the_same(tmp_path):
+    """A kill between two learners' checkpoint writes leaves them at different vector steps."""
+    straight = [tmp_path / "straight" / f"seed{s}" for s in SEEDS]
+    train_seeds(_group("primitive"), straight, progress=False)
+    mixed = [tmp_path / "mixed" / f"seed{s}" for s in SEEDS]
+    _kill_part_way(f"from advdrive.agents import DQNConfig, train; "
+                   f"train(DQNConfig(agent='primitive', seed=1, **{SMALL!r}), {str(mixed[1])!r}, progress=False)",
+                   [mixed[1]])
+    assert 0 < len(read_log(mixed[1])) < SMALL["episodes"]
+    train_seeds(_group("primitive"), mixed, progress=False)  # seed 1 resumes; seeds 0 and 2 start fresh
+    for a, b in zip(straight, mixed, strict=True):
+        _assert_same_run(a, b, exact=False)
 
 
 def test_rerunning_a_finished_run_changes_nothing(tmp_path):

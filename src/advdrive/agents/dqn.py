@@ -2,22 +2,26 @@
 
 Everything that decides how the agents learn lives in this module: the hyperparameters
 (:class:`DQNConfig`), the Q-network, the replay buffer, the epsilon schedule, the TD update and
-the training loop. Checkpoint files are in :mod:`advdrive.agents.checkpoint`.
+the training loop. The files a run writes are :mod:`advdrive.agents.checkpoint`'s.
 
 The three agents differ only in their action set: ``primitive`` has the 4 primitive actions,
 ``ours-p1`` and ``ours-p3`` one more, the planner as a single-step option
 (:class:`advdrive.options.VectorSingleStepOptions`).
+
+Training runs K independent learners (seeds) in one process: their networks, targets and Adam
+moments are stacked along a leading learner axis and updated by one batched update, their envs are
+rows of one batched env. Learners share neither data nor gradients; a single-seed run is K = 1.
 """
 
 from __future__ import annotations
 
-import csv
 import dataclasses
 import difflib
 import math
 import signal
 import time
 from collections import deque
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -33,12 +37,14 @@ from .. import ENV_ID
 from ..config import ScenarioConfig
 from ..options import VectorSingleStepOptions
 from ..planners import make_planner
-from ..sim.layout import N_ACTIONS
+from ..sim.layout import ACTION_NAMES, N_ACTIONS, OUTCOME_NAMES
+from . import checkpoint
+from .checkpoint import read_log  # noqa: F401  (re-exported: the log of a run)
 
 # agent name -> the planners it has as single-step options, in action order (4, 5, ...)
 AGENTS: dict[str, tuple[str, ...]] = {"primitive": (), "ours-p1": ("p1",), "ours-p3": ("p3",)}
-ACTION_NAMES = ("accelerate", "no action", "decelerate", "switch right")
 TRAIN_SEED_BASE = 1_000_000  # training env seeds start here: far from the test seeds (10,000 + i)
+__all__ = ["ACTION_NAMES", "AGENTS", "DQNConfig", "Trainer", "train", "train_seeds"]
 
 
 @dataclass(frozen=True)
@@ -61,7 +67,7 @@ class DQNConfig:
     learning_starts: int = 1_000  # env steps of experience before the first update
     train_frequency: int = 4  # env steps per gradient step
     max_grad_norm: float = 10.0  # gradient norm clipping
-    num_envs: int = 8  # envs stepped together to collect experience
+    num_envs: int = 8  # envs stepped together to collect experience (per learner)
     torch_threads: int = 1  # a 500-128-128-128 MLP on batches of 32 is fastest on one thread
     checkpoint_minutes: float = 5.0
     scenario: ScenarioConfig = field(default_factory=ScenarioConfig)
@@ -70,6 +76,7 @@ class DQNConfig:
         checks = {
             "agent": (self.agent in AGENTS, f"one of {sorted(AGENTS)}"),
             "episodes": (self.episodes >= 1, ">= 1"),
+            "seed": (self.seed >= 0, ">= 0"),
             "learning_rate": (0.0 < self.learning_rate <= 1.0, "in (0, 1]"),
             "buffer_size": (self.buffer_size >= self.batch_size, ">= batch_size"),
             "gamma": (0.0 <= self.gamma <= 1.0, "in [0, 1]"),
@@ -98,6 +105,10 @@ class DQNConfig:
     def n_actions(self) -> int:
         return N_ACTIONS + len(self.planners)
 
+    @property
+    def obs_size(self) -> int:
+        return int(np.prod(self.scenario.grid_shape))
+
     def to_dict(self) -> dict[str, Any]:
         d = dataclasses.asdict(self)
         d["hidden_sizes"] = list(self.hidden_sizes)
@@ -121,13 +132,75 @@ class DQNConfig:
 
 # ---- the network and the exploration schedule --------------------------------------------
 def q_network(n_inputs: int, n_actions: int, hidden_sizes=(128, 128, 128)) -> nn.Sequential:
-    """The paper's MLP: the flattened grid in, tanh hidden layers, one Q-value per action out."""
+    """The paper's MLP: the flattened grid in, tanh hidden layers, one Q-value per action out.
+    One learner's network, as evaluation and the model file hold it."""
     layers: list[nn.Module] = []
     for width in hidden_sizes:
         layers += [nn.Linear(n_inputs, width), nn.Tanh()]
         n_inputs = width
     layers.append(nn.Linear(n_inputs, n_actions))
     return nn.Sequential(*layers)
+
+
+class StackedQ:
+    """K copies of :func:`q_network`, weights ``(K, in, out)`` and biases ``(K, 1, out)`` per layer,
+    evaluated for all learners at once with ``torch.baddbmm``; learner k only ever touches slice k."""
+
+    def __init__(self, weights: list[torch.Tensor], biases: list[torch.Tensor]):
+        self.weights = [w.detach().clone().requires_grad_(True) for w in weights]
+        self.biases = [b.detach().clone().requires_grad_(True) for b in biases]
+
+    @classmethod
+    def from_networks(cls, nets: Sequence[nn.Sequential]) -> StackedQ:
+        linears = [[m for m in net if isinstance(m, nn.Linear)] for net in nets]
+        weights = [torch.stack([layers[i].weight.detach().T for layers in linears]) for i in range(len(linears[0]))]
+        biases = [torch.stack([layers[i].bias.detach()[None] for layers in linears]) for i in range(len(linears[0]))]
+        return cls(weights, biases)
+
+    @property
+    def parameters(self) -> list[torch.Tensor]:
+        return self.weights + self.biases
+
+    def __call__(self, x: torch.Tensor) -> torch.Tensor:
+        """(K, B, inputs) -> (K, B, actions)."""
+        last = len(self.weights) - 1
+        for i, (w, b) in enumerate(zip(self.weights, self.biases, strict=True)):
+            x = torch.baddbmm(b, x, w)
+            if i < last:
+                x = torch.tanh(x)
+        return x
+
+    def state_dict(self, k: int) -> dict[str, torch.Tensor]:
+        """Learner k's weights in :func:`q_network`'s layout (``"0.weight"`` is (out, in))."""
+        out = {}
+        for i, (w, b) in enumerate(zip(self.weights, self.biases, strict=True)):
+            out[f"{2 * i}.weight"] = w[k].detach().T.contiguous()
+            out[f"{2 * i}.bias"] = b[k, 0].detach().clone()
+        return out
+
+    def load_state_dict(self, k: int, tensors: dict[str, torch.Tensor]) -> None:
+        with torch.no_grad():
+            for i, (w, b) in enumerate(zip(self.weights, self.biases, strict=True)):
+                w[k] = tensors[f"{2 * i}.weight"].T
+                b[k, 0] = tensors[f"{2 * i}.bias"]
+
+    def copy_from(self, other: StackedQ) -> None:
+        with torch.no_grad():
+            for mine, theirs in zip(self.parameters, other.parameters, strict=True):
+                mine.copy_(theirs)
+
+    def keep(self, rows: list[int]) -> StackedQ:
+        """The learners ``rows`` only, as a new stack."""
+        return StackedQ([w[rows] for w in self.weights], [b[rows] for b in self.biases])
+
+
+def fresh_networks(cfgs: Sequence[DQNConfig]) -> list[nn.Sequential]:
+    """Each learner's initial network, seeded by ``torch.manual_seed(seed)`` as a single-seed run is."""
+    nets = []
+    for cfg in cfgs:
+        torch.manual_seed(cfg.seed)
+        nets.append(q_network(cfg.obs_size, cfg.n_actions, cfg.hidden_sizes))
+    return nets
 
 
 def epsilon_at(episode: int, cfg: DQNConfig) -> float:
@@ -140,7 +213,7 @@ def epsilon_at(episode: int, cfg: DQNConfig) -> float:
 
 # ---- replay ------------------------------------------------------------------------------
 class ReplayBuffer:
-    """Transitions of ``num_envs`` envs, each grid stored once.
+    """Transitions of ``num_envs`` envs (one learner's), each grid stored once.
 
     Row ``t`` holds the observation every env saw at vector step ``t`` and what followed it:
     the action, reward, whether the episode ended and whether the row is a transition at all.
@@ -160,6 +233,12 @@ class ReplayBuffer:
         self.pos = 0  # the row holding the newest observation
         self.filled = 1  # rows holding data
 
+    @staticmethod
+    def bytes_needed(buffer_size: int, num_envs: int, obs_size: int) -> int:
+        """Memory of a full buffer: a grid, an action, a reward and two flags per transition."""
+        rows = max(2, math.ceil(buffer_size / num_envs) + 1)
+        return rows * num_envs * (4 * obs_size + 8 + 4 + 2)
+
     def start(self, obs: np.ndarray) -> None:
         self.obs[self.pos] = obs
 
@@ -174,8 +253,8 @@ class ReplayBuffer:
     def __len__(self) -> int:
         return int(self.valid[: self.filled].sum())
 
-    def sample(self, batch_size: int, rng: np.random.Generator) -> dict[str, torch.Tensor]:
-        """Uniform over stored transitions (invalid draws are redrawn)."""
+    def sample_indices(self, batch_size: int, rng: np.random.Generator) -> tuple[np.ndarray, np.ndarray]:
+        """(rows, envs) of ``batch_size`` stored transitions, uniform (invalid draws are redrawn)."""
         n_envs = self.obs.shape[1]
         rows = np.empty(batch_size, dtype=np.int64)
         envs = np.empty(batch_size, dtype=np.int64)
@@ -186,14 +265,15 @@ class ReplayBuffer:
             e = rng.integers(0, n_envs, size=todo.size)
             rows[todo], envs[todo] = r, e
             todo = todo[~self.valid[r, e]]
+        return rows, envs
+
+    def sample(self, batch_size: int, rng: np.random.Generator) -> dict[str, torch.Tensor]:
+        rows, envs = self.sample_indices(batch_size, rng)
         nxt = (rows + 1) % self.rows
-        return {
-            "obs": torch.from_numpy(self.obs[rows, envs]),
-            "actions": torch.from_numpy(self.actions[rows, envs]),
-            "rewards": torch.from_numpy(self.rewards[rows, envs]),
-            "dones": torch.from_numpy(self.dones[rows, envs].astype(np.float32)),
-            "next_obs": torch.from_numpy(self.obs[nxt, envs]),
-        }
+        return {"obs": torch.from_numpy(self.obs[rows, envs]), "actions": torch.from_numpy(self.actions[rows, envs]),
+                "rewards": torch.from_numpy(self.rewards[rows, envs]),
+                "dones": torch.from_numpy(self.dones[rows, envs].astype(np.float32)),
+                "next_obs": torch.from_numpy(self.obs[nxt, envs])}
 
     def state_arrays(self) -> dict[str, np.ndarray]:
         n = self.filled
@@ -208,173 +288,405 @@ class ReplayBuffer:
             getattr(self, name)[:n] = arrays[f"replay.{name}"]
 
 
+def sample_stacked(replays: Sequence[ReplayBuffer], rngs: Sequence[np.random.Generator],
+                   batch_size: int) -> dict[str, torch.Tensor]:
+    """One batch per learner, each from its own buffer with its own generator, as (K, B, ...) tensors."""
+    k, obs_size = len(replays), replays[0].obs.shape[2]
+    obs = np.empty((k, batch_size, obs_size), dtype=np.float32)
+    next_obs = np.empty_like(obs)
+    actions = np.empty((k, batch_size), dtype=np.int64)
+    rewards = np.empty((k, batch_size), dtype=np.float32)
+    dones = np.empty((k, batch_size), dtype=np.float32)
+    for i, (replay, rng) in enumerate(zip(replays, rngs, strict=True)):
+        rows, envs = replay.sample_indices(batch_size, rng)
+        obs[i], next_obs[i] = replay.obs[rows, envs], replay.obs[(rows + 1) % replay.rows, envs]
+        actions[i], rewards[i], dones[i] = replay.actions[rows, envs], replay.rewards[rows, envs], replay.dones[rows, envs]
+    return {"obs": torch.from_numpy(obs), "actions": torch.from_numpy(actions), "rewards": torch.from_numpy(rewards),
+            "dones": torch.from_numpy(dones), "next_obs": torch.from_numpy(next_obs)}
+
+
 # ---- the update --------------------------------------------------------------------------
-def td_targets(target_net: nn.Module, batch: dict[str, torch.Tensor], gamma: float) -> torch.Tensor:
-    """r + gamma * max_a' Q_target(s', a'), with no bootstrap past the end of an episode."""
+def td_targets(target: StackedQ, batch: dict[str, torch.Tensor], gamma: float) -> torch.Tensor:
+    """r + gamma * max_a' Q_target(s', a'), with no bootstrap past the end of an episode; (K, B)."""
     with torch.no_grad():
-        next_q = target_net(batch["next_obs"]).max(dim=1).values
+        next_q = target(batch["next_obs"]).max(dim=2).values
     return batch["rewards"] + gamma * (1.0 - batch["dones"]) * next_q
 
 
-def dqn_update(q_net: nn.Module, target_net: nn.Module, optimizer: torch.optim.Optimizer,
+def dqn_update(online: StackedQ, target: StackedQ, optimizer: torch.optim.Optimizer,
                batch: dict[str, torch.Tensor], gamma: float, max_grad_norm: float) -> torch.Tensor:
-    """One gradient step on the Huber loss between Q(s, a) and the TD target."""
-    q_taken = q_net(batch["obs"]).gather(1, batch["actions"].unsqueeze(1)).squeeze(1)
-    loss = F.smooth_l1_loss(q_taken, td_targets(target_net, batch, gamma))
+    """One gradient step of every learner on the Huber loss between Q(s, a) and its TD target.
+
+    The loss summed over learners has, for learner k, exactly the gradient of its own mean loss;
+    the gradient norm is clipped per learner (as ``clip_grad_norm_`` does for one network) and
+    Adam is elementwise, so no number crosses from one learner to another. Returns (K,) losses."""
+    q_taken = online(batch["obs"]).gather(2, batch["actions"].unsqueeze(2)).squeeze(2)
+    losses = F.smooth_l1_loss(q_taken, td_targets(target, batch, gamma), reduction="none").mean(dim=1)
     optimizer.zero_grad(set_to_none=True)
-    loss.backward()
-    nn.utils.clip_grad_norm_(q_net.parameters(), max_grad_norm)
+    losses.sum().backward()
+    grads = [p.grad for p in online.parameters]
+    norms = torch.stack([g.pow(2).flatten(1).sum(dim=1) for g in grads]).sum(dim=0).sqrt()
+    scale = (max_grad_norm / (norms + 1e-6)).clamp(max=1.0)
+    for g in grads:
+        g.mul_(scale.view(-1, *([1] * (g.dim() - 1))))
     optimizer.step()
-    return loss.detach()
+    return losses.detach()
 
 
-def make_optimizer(q_net: nn.Module, cfg: DQNConfig) -> torch.optim.Optimizer:
-    return torch.optim.Adam(q_net.parameters(), lr=cfg.learning_rate, fused=True)
+def make_optimizer(online: StackedQ, cfg: DQNConfig) -> torch.optim.Optimizer:
+    return torch.optim.Adam(online.parameters, lr=cfg.learning_rate, fused=True)
 
 
 def make_env(cfg: DQNConfig, num_envs: int | None = None):
     """The batched env the agent acts in: options wrap it when the agent has planners."""
     env = gym.make_vec(ENV_ID, num_envs=num_envs or cfg.num_envs, vectorization_mode="vector_entry_point",
-                       config=cfg.scenario, vehicle_list=bool(cfg.planners), parallel=False)  # tiny batch: one thread
+                       config=cfg.scenario, vehicle_list=bool(cfg.planners), parallel=False)  # one core per process
     if cfg.planners:
         env = VectorSingleStepOptions(env, [make_planner(name, cfg.scenario) for name in cfg.planners])
     return env
 
 
 # ---- training ----------------------------------------------------------------------------
-LOG_FIELDS = ("episode", "env", "return", "outcome", "length", "mean_speed_kmh", "planner_fraction",
-              "epsilon", "env_steps")
+LOG_FIELDS = checkpoint.LOG_FIELDS
+
+
+@dataclass
+class Learner:
+    """What one learner (one seed) owns apart from its slice of the stacked networks."""
+
+    cfg: DQNConfig
+    run_dir: Path
+    replay: ReplayBuffer
+    rng: np.random.Generator
+    env_steps: int = 0  # transitions collected (autoreset steps excluded)
+    log: list[dict[str, Any]] = field(default_factory=list)
+    writer: Any = None  # TensorBoard, while training runs (if installed)
+
+    @property
+    def finished(self) -> bool:
+        return len(self.log) >= self.cfg.episodes
 
 
 class Trainer:
-    """Training state and loop. ``run()`` resumes from ``run_dir``'s checkpoint if there is one."""
+    """K learners that differ only by seed, trained in lock step; ``run()`` trains them to the end.
 
-    def __init__(self, cfg: DQNConfig, run_dir: str | Path, *, progress: bool = True):
-        from . import checkpoint  # the file format lives apart from the algorithm
+    The schedule is counted in vector steps, the same for every learner: each vector step
+    collects ``num_envs`` env steps per learner, after ``learning_starts`` of them each learner
+    makes ``num_envs / train_frequency`` updates per vector step, and its target network copies its
+    online network every ``target_update_steps`` env steps. So all learners update together, and a
+    learner's run does not depend on which others share its process. A learner that has its
+    episodes is checkpointed and leaves the stack. :meth:`load_state_arrays` resumes learners (all
+    at the same vector step); :func:`train_seeds` groups runs so.
+    """
 
-        self.cfg, self.run_dir, self.progress = cfg, Path(run_dir), progress
-        self.run_dir.mkdir(parents=True, exist_ok=True)
-        self._ckpt = checkpoint
+    def __init__(self, cfgs: Sequence[DQNConfig], run_dirs: Sequence[str | Path], *,
+                 progress: bool = True,
+                 on_progress: Callable[[dict[str, float]], None] | None = None):
+        _check_group(cfgs)
+        self.cfg = cfg = cfgs[0]  # the shared settings (seed aside)
+        self.progress, self.on_progress = progress, on_progress
         torch.set_num_threads(cfg.torch_threads)
-        torch.manual_seed(cfg.seed)
-        self.env = make_env(cfg)
-        self.sim = self.env.unwrapped.sim
-        obs_size = int(np.prod(cfg.scenario.grid_shape))
-        self.q_net = q_network(obs_size, cfg.n_actions, cfg.hidden_sizes)
-        self.target_net = q_network(obs_size, cfg.n_actions, cfg.hidden_sizes)
-        self.target_net.load_state_dict(self.q_net.state_dict())
-        self.optimizer = make_optimizer(self.q_net, cfg)
-        self.replay = ReplayBuffer(cfg.buffer_size, cfg.num_envs, obs_size)
-        self.rng = np.random.default_rng(cfg.seed)
-        self.env_steps = 0
-        self.updates = 0
-        self.pending_updates = 0.0
-        self.log: list[dict[str, Any]] = []
-        n = cfg.num_envs
-        self.starting = np.zeros(n, dtype=bool)  # this env's next step is its autoreset
-        self.ep_return, self.ep_speed = np.zeros(n), np.zeros(n)
-        self.ep_length, self.ep_planner = np.zeros(n, dtype=np.int64), np.zeros(n, dtype=np.int64)
-        self.obs = self.infos = None
+        for d in run_dirs:
+            Path(d).mkdir(parents=True, exist_ok=True)
+        self.learners = [Learner(c, Path(d), ReplayBuffer(c.buffer_size, c.num_envs, c.obs_size),
+                                 np.random.default_rng(c.seed)) for c, d in zip(cfgs, run_dirs, strict=True)]
+        nets = fresh_networks(cfgs)
+        self.online, self.target = StackedQ.from_networks(nets), StackedQ.from_networks(nets)
+        self.optimizer = make_optimizer(self.online, cfg)
+        self.env = make_env(cfg, cfg.num_envs * len(cfgs))
+        self.vector_steps, self.updates, self.pending_updates = 0, 0, 0.0
+        rows = cfg.num_envs * len(cfgs)
+        self.starting = np.zeros(rows, dtype=bool)  # this env's next step is its autoreset
+        self.ep_return, self.ep_speed = np.zeros(rows), np.zeros(rows)
+        self.ep_length, self.ep_planner = np.zeros(rows, dtype=np.int64), np.zeros(rows, dtype=np.int64)
+        seeds = [TRAIN_SEED_BASE + c.seed * c.num_envs + i for c in cfgs for i in range(c.num_envs)]
+        self.obs, self.infos = self.env.reset(seed=seeds)  # each learner's envs as its single-seed run's
+        for k, learner in enumerate(self.learners):
+            learner.replay.start(self._rows_of(self.obs.reshape(rows, -1), k))
+
+    @property
+    def n_learners(self) -> int:
+        return len(self.learners)
+
+    def _rows_of(self, array: np.ndarray, k: int) -> np.ndarray:
+        n = self.cfg.num_envs
+        return array[k * n:(k + 1) * n]
 
     # -- acting ---------------------------------------------------------------------------
     def act(self, obs: np.ndarray) -> np.ndarray:
-        """Epsilon-greedy over the agent's actions (primitives and options alike)."""
-        n = len(obs)
+        """Epsilon-greedy over each learner's actions (primitives and options alike)."""
+        k, n = self.n_learners, self.cfg.num_envs
         with torch.inference_mode():
-            greedy = self.q_net(torch.from_numpy(obs.reshape(n, -1))).argmax(dim=1).numpy()
-        eps = epsilon_at(len(self.log), self.cfg)
-        explore = self.rng.random(n) < eps
-        randoms = self.rng.integers(0, self.cfg.n_actions, size=n)
-        return np.where(explore, randoms, greedy).astype(np.int64)
+            greedy = self.online(torch.from_numpy(obs.reshape(k, n, -1))).argmax(dim=2).numpy()
+        actions = np.empty((k, n), dtype=np.int64)
+        for i, learner in enumerate(self.learners):
+            eps = epsilon_at(len(learner.log), learner.cfg)
+            explore = learner.rng.random(n) < eps
+            randoms = learner.rng.integers(0, self.cfg.n_actions, size=n)
+            actions[i] = np.where(explore, randoms, greedy[i])
+        return actions.reshape(-1)
 
     # -- the loop -------------------------------------------------------------------------
-    def run(self) -> list[dict[str, Any]]:
-        cfg = self.cfg
-        resumed = self._ckpt.load_training_state(self)
-        if resumed and len(self.log) >= cfg.episodes:  # finished before: nothing to do or rewrite
-            self.env.close()
-            return self.log
-        if not resumed:
-            self.obs, self.infos = self.env.reset(seed=TRAIN_SEED_BASE + cfg.seed * cfg.num_envs)
-            self.replay.start(self.obs.reshape(cfg.num_envs, -1))
-        self._ckpt.write_log_csv(self.run_dir, self.log)
-        writer = _tensorboard(self.run_dir, len(self.log))
-        bar = tqdm(total=cfg.episodes, initial=len(self.log), desc=cfg.agent, unit="ep", disable=not self.progress)
-        recent: deque = deque((row for row in self.log[-50:]), maxlen=50)
-        last_save, t0, steps0 = time.monotonic(), time.monotonic(), self.env_steps
+    def run(self) -> list[list[dict[str, Any]]]:
+        """Train every learner to its episode budget; returns their episode logs."""
+        learners = list(self.learners)  # the stack shrinks as learners finish
+        for learner in learners:
+            checkpoint.write_log_csv(learner.run_dir, learner.log)
+            learner.writer = _tensorboard(learner.run_dir, len(learner.log))
+        bar = tqdm(total=sum(lr.cfg.episodes for lr in learners), initial=sum(len(lr.log) for lr in learners),
+                   desc=self._label(), unit="ep", disable=not self.progress)
+        recent: deque = deque((r for lr in learners for r in lr.log[-50:]), maxlen=50 * len(learners))
+        last_save = last_report = t0 = time.monotonic()
+        steps0 = self.total_env_steps(learners)
         interrupted = _Interrupt()
         with interrupted:
-            while len(self.log) < cfg.episodes and not interrupted.requested:
+            while self.learners and not interrupted.requested:
                 ended = self.step()
-                for row in ended:
-                    recent.append(row)
-                    bar.update(1)
-                    if writer is not None:
-                        for key in ("return", "length", "mean_speed_kmh", "planner_fraction", "epsilon"):
-                            writer.add_scalar(f"episode/{key}", row[key], row["episode"])
-                        writer.add_scalar("episode/collision", row["outcome"] == "collision", row["episode"])
+                recent.extend(ended)
+                bar.update(len(ended))
+                now = time.monotonic()
+                rate = (self.total_env_steps(learners) - steps0) / max(now - t0, 1e-9)
                 if ended and not bar.disable:  # the figures only change when an episode ends
-                    rate = (self.env_steps - steps0) / max(time.monotonic() - t0, 1e-9)
                     bar.set_postfix(collision50=f"{sum(r['outcome'] == 'collision' for r in recent) / len(recent):.0%}",
                                     reward50=f"{np.mean([r['return'] for r in recent]):.2f}",
                                     steps_s=f"{rate:,.0f}", refresh=False)
-                if time.monotonic() - last_save > 60.0 * cfg.checkpoint_minutes:
-                    self._ckpt.save_training_state(self)
+                if self.on_progress is not None and now - last_report > 1.0:
+                    self._report(learners, rate)
+                    last_report = now
+                if now - last_save > 60.0 * self.cfg.checkpoint_minutes:
+                    self.save()
                     last_save = time.monotonic()
         bar.close()
-        self._ckpt.save_training_state(self)
-        if writer is not None:
-            writer.close()
+        self.save()
         self.env.close()
+        for learner in learners:
+            if learner.writer is not None:
+                learner.writer.close()
+        if self.on_progress is not None:
+            self._report(learners, 0.0)
         if interrupted.requested:
             raise KeyboardInterrupt("training interrupted; checkpoint saved, rerun the same command to resume")
-        return self.log
+        return [lr.log for lr in learners]
+
+    def _label(self) -> str:
+        seeds = [lr.cfg.seed for lr in self.learners]
+        return f"{self.cfg.agent} seed {seeds[0]}" if len(seeds) == 1 else f"{self.cfg.agent} x{len(seeds)} seeds"
+
+    @staticmethod
+    def total_env_steps(learners: Sequence[Learner]) -> int:
+        return sum(lr.env_steps for lr in learners)
+
+    def _report(self, learners: Sequence[Learner], rate: float) -> None:
+        self.on_progress({"episodes": sum(len(lr.log) for lr in learners), "env_steps": self.total_env_steps(learners),
+                          "steps_s": rate})
 
     def step(self) -> list[dict[str, Any]]:
-        """One vector step: act, store, learn; returns the log rows of episodes that ended."""
-        cfg = self.cfg
+        """One vector step of every learner: act, store, learn; returns the log rows of episodes that ended."""
+        cfg, n = self.cfg, self.cfg.num_envs
         actions = self.act(self.obs)
         obs, rewards, terminated, truncated, infos = self.env.step(actions)
         dones = terminated | truncated
         live = ~self.starting  # envs whose step was a real transition (not an autoreset)
-        self.replay.add(actions, rewards, dones, live, obs.reshape(cfg.num_envs, -1))
-        n_live = int(live.sum())
-        self.env_steps += n_live
-        rows = self._account(actions, rewards, dones, live, infos)
+        flat = obs.reshape(len(actions), -1)
+        for k, learner in enumerate(self.learners):
+            learner.replay.add(*(self._rows_of(a, k) for a in (actions, rewards, dones, live, flat)))
+            learner.env_steps += int(self._rows_of(live, k).sum())
+        ended = self._account(actions, rewards, dones, live, infos)
         self.starting = dones
         self.obs, self.infos = obs, infos
-        if self.env_steps >= cfg.learning_starts:
-            self.pending_updates += n_live / cfg.train_frequency
+        self.vector_steps += 1
+        steps = self.vector_steps * n  # env steps per learner, autoresets included: the same for all
+        if steps >= cfg.learning_starts:
+            self.pending_updates += n / cfg.train_frequency
             while self.pending_updates >= 1.0:
-                batch = self.replay.sample(cfg.batch_size, self.rng)
-                dqn_update(self.q_net, self.target_net, self.optimizer, batch, cfg.gamma, cfg.max_grad_norm)
+                batch = sample_stacked([lr.replay for lr in self.learners], [lr.rng for lr in self.learners],
+                                       cfg.batch_size)
+                dqn_update(self.online, self.target, self.optimizer, batch, cfg.gamma, cfg.max_grad_norm)
                 self.pending_updates -= 1.0
                 self.updates += 1
-        if self.env_steps // cfg.target_update_steps > (self.env_steps - n_live) // cfg.target_update_steps:
-            self.target_net.load_state_dict(self.q_net.state_dict())
-        return rows
+        if steps // cfg.target_update_steps > (steps - n) // cfg.target_update_steps:
+            self.target.copy_from(self.online)
+        if any(lr.finished for lr in self.learners):
+            self._retire_finished()
+        return ended
 
     def _account(self, actions, rewards, dones, live, infos) -> list[dict[str, Any]]:
-        """Per-episode sums; a log row for each episode that ended (in env order, up to the budget)."""
+        """Per-episode sums; a log row for each episode that ended (per learner in env order, up to its budget)."""
         self.ep_return[live] += rewards[live]
         self.ep_speed[live] += infos["speed_kmh"][live]
         self.ep_length[live] += 1
         self.ep_planner[live] += actions[live] >= N_ACTIONS
-        rows = []
-        for i in np.nonzero(dones & live)[0]:
-            if len(self.log) >= self.cfg.episodes:
-                break
-            length = int(self.ep_length[i])
-            row = {"episode": len(self.log), "env": int(i), "return": float(self.ep_return[i]),
-                   "outcome": str(infos["outcome"][i]), "length": length,
-                   "mean_speed_kmh": float(self.ep_speed[i] / length),
-                   "planner_fraction": float(self.ep_planner[i] / length),
-                   "epsilon": epsilon_at(len(self.log), self.cfg), "env_steps": self.env_steps}
-            self.log.append(row)
-            self._ckpt.append_log_row(self.run_dir, row)
+        rows, n = [], self.cfg.num_envs
+        for row_index in np.nonzero(dones & live)[0]:
+            learner, i = self.learners[row_index // n], int(row_index % n)
+            if learner.finished:
+                continue
+            length = int(self.ep_length[row_index])
+            row = {"episode": len(learner.log), "env": i, "return": float(self.ep_return[row_index]),
+                   "outcome": str(infos["outcome"][row_index]), "length": length,
+                   "mean_speed_kmh": float(self.ep_speed[row_index] / length),
+                   "planner_fraction": float(self.ep_planner[row_index] / length),
+                   "epsilon": epsilon_at(len(learner.log), learner.cfg), "env_steps": learner.env_steps}
+            learner.log.append(row)
+            checkpoint.append_log_row(learner.run_dir, row)
+            if learner.writer is not None:
+                _write_scalars(learner.writer, row)
             rows.append(row)
         self.ep_return[dones], self.ep_speed[dones], self.ep_length[dones], self.ep_planner[dones] = 0, 0, 0, 0
         return rows
+
+    def _retire_finished(self) -> None:
+        """Checkpoint the learners that have their episodes and go on with the others only."""
+        keep = [k for k, lr in enumerate(self.learners) if not lr.finished]
+        for k, learner in enumerate(self.learners):
+            if learner.finished:
+                self.save_learner(k)
+        if not keep:
+            self.learners = []
+            return
+        sim_state = self.env.unwrapped.get_state()
+        kept_state = {name: np.concatenate([self._rows_of(v, k) for k in keep]) for name, v in sim_state.items()}
+        old_rows = np.concatenate([np.arange(k * self.cfg.num_envs, (k + 1) * self.cfg.num_envs) for k in keep])
+        adam = self._adam_slots()
+        self.learners = [self.learners[k] for k in keep]
+        self.online, self.target = self.online.keep(keep), self.target.keep(keep)
+        self.optimizer = make_optimizer(self.online, self.cfg)
+        self._load_adam_slots({name: values if name == "step" else [v[keep] for v in values]
+                               for name, values in adam.items()})
+        self.env.close()
+        self.env = make_env(self.cfg, self.cfg.num_envs * len(keep))
+        self.obs, self.infos = self.env.set_state(kept_state)
+        for name in ("starting", "ep_return", "ep_speed", "ep_length", "ep_planner"):
+            setattr(self, name, getattr(self, name)[old_rows])
+
+    # -- state as named arrays (checkpoints, resume) ---------------------------------------
+    def _adam_slots(self) -> dict[str, list[torch.Tensor]]:
+        """Adam's moments per stacked parameter (all learners), and its step count."""
+        state = self.optimizer.state
+        params = self.online.parameters
+        if not all(p in state for p in params):
+            return {}
+        return {slot: [state[p][slot] for p in params] for slot in ("exp_avg", "exp_avg_sq", "step")}
+
+    def _load_adam_slots(self, slots: dict[str, list[torch.Tensor]]) -> None:
+        if not slots:
+            return
+        for i, p in enumerate(self.online.parameters):
+            self.optimizer.state[p] = {name: values[i].clone() for name, values in slots.items()}
+
+    def state_arrays(self, k: int) -> dict[str, np.ndarray]:
+        """Everything learner k's future depends on, as named arrays (with :meth:`model_tensors`)."""
+        learner = self.learners[k]
+        arrays = {f"target.{name}": v.numpy() for name, v in self.target.state_dict(k).items()}
+        for slot, values in self._adam_slots().items():
+            for i, v in enumerate(values):
+                arrays[f"adam.{i}.{slot}"] = (v if slot == "step" else v[k]).detach().numpy().copy()
+        arrays.update(learner.replay.state_arrays())
+        arrays.update({name: self._rows_of(v, k) for name, v in self.env.unwrapped.get_state().items()})
+        for name in ("starting", "ep_return", "ep_speed", "ep_length", "ep_planner"):
+            arrays[f"episode.{name}"] = self._rows_of(getattr(self, name), k)
+        arrays["counters"] = np.array([self.vector_steps, self.updates, learner.env_steps], dtype=np.int64)
+        arrays["pending_updates"] = np.array([self.pending_updates])
+        arrays["rng"] = _generator_words(learner.rng)
+        arrays.update(_log_arrays(learner.log))
+        return arrays
+
+    def load_state_arrays(self, k: int, model: dict[str, torch.Tensor], arrays: dict[str, np.ndarray]) -> None:
+        """Restore learner k from its model tensors and :meth:`state_arrays`. Learners of one stack are
+        at one vector step: the first one loaded sets it, the others must match."""
+        learner, step = self.learners[k], tuple(int(v) for v in arrays["counters"][:2])
+        if k == 0:
+            self.vector_steps, self.updates = step
+            self.pending_updates = float(arrays["pending_updates"][0])
+        elif step != (self.vector_steps, self.updates):
+            raise ValueError(f"{learner.run_dir}: learners resumed together must be at the same vector step, "
+                             f"got {step} and {(self.vector_steps, self.updates)}")
+        self.online.load_state_dict(k, model)
+        self.target.load_state_dict(k, {name[len("target."):]: torch.from_numpy(v)
+                                        for name, v in arrays.items() if name.startswith("target.")})
+        if "adam.0.step" in arrays:
+            for i, p in enumerate(self.online.parameters):
+                slots = self.optimizer.state.setdefault(p, {})
+                for slot in ("exp_avg", "exp_avg_sq"):
+                    slots.setdefault(slot, torch.zeros_like(p.detach()))[k] = torch.from_numpy(arrays[f"adam.{i}.{slot}"])
+                slots["step"] = torch.from_numpy(arrays[f"adam.{i}.step"]).clone()
+        learner.replay.load_state_arrays(arrays)
+        learner.env_steps = int(arrays["counters"][2])
+        learner.rng.bit_generator.state = _generator_state(arrays["rng"])
+        learner.log = _log_rows(arrays)
+        sim_state = self.env.unwrapped.get_state()
+        for name, value in sim_state.items():
+            self._rows_of(value, k)[...] = arrays[name]
+        self.obs, self.infos = self.env.set_state(sim_state)
+        for name in ("starting", "ep_return", "ep_speed", "ep_length", "ep_planner"):
+            self._rows_of(getattr(self, name), k)[...] = arrays[f"episode.{name}"]
+
+    def model_tensors(self, k: int) -> dict[str, torch.Tensor]:
+        return self.online.state_dict(k)
+
+    def save_learner(self, k: int) -> None:
+        learner = self.learners[k]
+        checkpoint.save_checkpoint(learner.run_dir, self.model_tensors(k), self.state_arrays(k), learner.cfg.to_dict())
+
+    def save(self) -> None:
+        for k in range(self.n_learners):
+            self.save_learner(k)
+
+
+def _check_group(cfgs: Sequence[DQNConfig]) -> None:
+    if not cfgs:
+        raise ValueError("training needs at least one learner")
+    shared = [dataclasses.replace(c, seed=0) for c in cfgs]
+    if any(s != shared[0] for s in shared):
+        raise ValueError("learners trained together must differ only by seed")
+    seeds = [c.seed for c in cfgs]
+    if len(set(seeds)) != len(seeds):
+        raise ValueError(f"learners trained together need distinct seeds, got {seeds}")
+
+
+def _generator_words(rng: np.random.Generator) -> np.ndarray:
+    """A PCG64 generator's state as six uint64 words (its 128-bit state and increment split in two)."""
+    s = rng.bit_generator.state
+    mask = (1 << 64) - 1
+    return np.array([s["state"]["state"] >> 64, s["state"]["state"] & mask, s["state"]["inc"] >> 64,
+                     s["state"]["inc"] & mask, s["has_uint32"], s["uinteger"]], dtype=np.uint64)
+
+
+def _generator_state(words: np.ndarray) -> dict[str, Any]:
+    w = [int(x) for x in words]
+    return {"bit_generator": "PCG64", "state": {"state": (w[0] << 64) | w[1], "inc": (w[2] << 64) | w[3]},
+            "has_uint32": w[4], "uinteger": w[5]}
+
+
+_LOG_DTYPES = {"episode": np.int64, "env": np.int64, "return": np.float64, "length": np.int64,
+               "mean_speed_kmh": np.float64, "planner_fraction": np.float64, "epsilon": np.float64,
+               "env_steps": np.int64}
+
+
+def _log_arrays(log: list[dict[str, Any]]) -> dict[str, np.ndarray]:
+    arrays = {f"log.{k}": np.array([r[k] for r in log], dtype=t) for k, t in _LOG_DTYPES.items()}
+    arrays["log.outcome"] = np.array([OUTCOME_NAMES.index(r["outcome"]) for r in log], dtype=np.int8)
+    return arrays
+
+
+def _log_rows(arrays: dict[str, np.ndarray]) -> list[dict[str, Any]]:
+    columns = {k: arrays[f"log.{k}"].tolist() for k in _LOG_DTYPES}
+    outcomes = [OUTCOME_NAMES[c] for c in arrays["log.outcome"].tolist()]
+    return [{k: (outcomes[i] if k == "outcome" else columns[k][i]) for k in LOG_FIELDS} for i in range(len(outcomes))]
+
+
+def _tensorboard(run_dir: Path, purge_step: int):
+    try:
+        from torch.utils.tensorboard import SummaryWriter
+    except ImportError:  # tensorboard is an optional extra
+        return None
+    return SummaryWriter(str(run_dir / "tensorboard"), purge_step=purge_step or None)
+
+
+def _write_scalars(writer, row: dict[str, Any]) -> None:
+    for key in ("return", "length", "mean_speed_kmh", "planner_fraction", "epsilon"):
+        writer.add_scalar(f"episode/{key}", row[key], row["episode"])
+    writer.add_scalar("episode/collision", row["outcome"] == "collision", row["episode"])
 
 
 class _Interrupt:
@@ -402,22 +714,91 @@ class _Interrupt:
         return False
 
 
-def _tensorboard(run_dir: Path, purge_step: int):
+# ---- entry points ------------------------------------------------------------------------
+def available_memory_bytes() -> int | None:
+    """MemAvailable of /proc/meminfo (Linux), else None (no check)."""
     try:
-        from torch.utils.tensorboard import SummaryWriter
-    except ImportError:  # tensorboard is an optional extra
-        return None
-    return SummaryWriter(str(run_dir / "tensorboard"), purge_step=purge_step or None)
+        with open("/proc/meminfo") as f:
+            for line in f:
+                if line.startswith("MemAvailable:"):
+                    return int(line.split()[1]) * 1024
+    except OSError:
+        pass
+    return None
+
+
+def check_memory(cfg: DQNConfig, n_learners: int, available: int | None = None) -> None:
+    """Refuse, before any work, more learners than their full replay buffers fit in memory."""
+    available = available_memory_bytes() if available is None else available
+    each = ReplayBuffer.bytes_needed(cfg.buffer_size, cfg.num_envs, cfg.obs_size)
+    if available is not None and n_learners * each > available:
+        raise ValueError(f"{n_learners} learner(s) with buffer_size={cfg.buffer_size:,} need "
+                         f"{n_learners * each / 2**30:.1f} GiB of replay memory, but {available / 2**30:.1f} GiB "
+                         "are available; train fewer seeds at once or lower buffer_size")
+
+
+def train_seeds(cfgs: Sequence[DQNConfig], run_dirs: Sequence[str | Path], *, progress: bool = True,
+                on_progress: Callable[[dict[str, float]], None] | None = None) -> list[list[dict[str, Any]]]:
+    """Train (or resume) learners that differ only by seed, stacked in this process; returns their logs.
+
+    Finished runs are left as they are. Learners resumed at different vector steps (a crash that
+    fell between two learners' checkpoint writes) train as separate stacks, one after the other.
+    Each learner's checkpoint is read only when its stack starts, one at a time."""
+    _check_group(cfgs)
+    run_dirs = [Path(d) for d in run_dirs]
+    for cfg, d in zip(cfgs, run_dirs, strict=True):
+        d.mkdir(parents=True, exist_ok=True)
+        checkpoint.check_run_config(d, cfg.to_dict())
+    check_memory(cfgs[0], len(cfgs))
+    state_dirs = [checkpoint.state_dir_of(d) for d in run_dirs]
+    logs: dict[int, list[dict[str, Any]]] = {}
+    groups: dict[tuple, list[int]] = {}
+    for k, state_dir in enumerate(state_dirs):
+        if state_dir is None:
+            groups.setdefault((0, 0, False), []).append(k)
+            continue
+        head = checkpoint.read_state_arrays(state_dir, prefixes=("counters", "log."))
+        if len(head["log.episode"]) >= cfgs[k].episodes:  # finished: nothing to train
+            logs[k] = _log_rows(head)
+            if not (run_dirs[k] / "episodes.csv").is_file() or read_log(run_dirs[k]) != logs[k]:
+                checkpoint.write_log_csv(run_dirs[k], logs[k])  # the checkpoint's log is the true one
+        else:
+            groups.setdefault((*(int(v) for v in head["counters"][:2]), True), []).append(k)
+    for (*_, resumed), members in groups.items():
+        trainer = Trainer([cfgs[k] for k in members], [run_dirs[k] for k in members], progress=progress,
+                          on_progress=on_progress)
+        if resumed:
+            for i, k in enumerate(members):
+                model, arrays, _ = checkpoint.read_state(state_dirs[k])
+                trainer.load_state_arrays(i, model, arrays)
+                del model, arrays
+        for k, log in zip(members, trainer.run(), strict=True):
+            logs[k] = log
+    return [logs[k] for k in range(len(cfgs))]
 
 
 def train(cfg: DQNConfig, run_dir: str | Path, *, progress: bool = True) -> list[dict[str, Any]]:
     """Train (or resume) one agent in ``run_dir``; returns the episode log."""
-    return Trainer(cfg, run_dir, progress=progress).run()
+    return train_seeds([cfg], [run_dir], progress=progress)[0]
 
 
-def read_log(run_dir: str | Path) -> list[dict[str, Any]]:
-    """The episode log of a run, typed."""
-    types = {"episode": int, "env": int, "return": float, "outcome": str, "length": int, "mean_speed_kmh": float,
-             "planner_fraction": float, "epsilon": float, "env_steps": int}
-    with open(Path(run_dir) / "episodes.csv", newline="") as f:
-        return [{k: types[k](v) for k, v in row.items()} for row in csv.DictReader(f)]
+def load_model(checkpoint_path: str | Path) -> tuple[nn.Sequential, DQNConfig]:
+    """The Q-network and config stored by a training run; never executes code from the file."""
+    tensors, config, path = checkpoint.read_model(checkpoint_path)
+    try:
+        cfg = DQNConfig.from_dict(config)
+    except (ValueError, TypeError) as err:
+        raise checkpoint.CheckpointError(f"{path}: config metadata is not a valid DQNConfig ({err})") from None
+    net = q_network(cfg.obs_size, cfg.n_actions, cfg.hidden_sizes)
+    try:
+        net.load_state_dict(tensors)
+    except RuntimeError as err:
+        raise checkpoint.CheckpointError(f"{path}: weights do not fit the network its config describes: {err}") \
+            from None
+    net.eval()
+    return net, cfg
+
+
+def seed_dirs(out: str | Path, seeds: Sequence[int]) -> list[Path]:
+    """``RUN_DIR/seed<s>/`` of a multi-seed run: each a run directory of its own."""
+    return [Path(out) / f"seed{s}" for s in seeds]

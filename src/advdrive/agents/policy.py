@@ -11,8 +11,7 @@ import torch
 
 from ..planners import make_planner
 from ..sim.layout import N_ACTIONS
-from .checkpoint import load_model
-from .dqn import ACTION_NAMES, DQNConfig
+from .dqn import ACTION_NAMES, DQNConfig, load_model
 
 
 class GreedyAgent:
