@@ -19,7 +19,7 @@ import pytest
 from advdrive.agents.dqn import DQNConfig, read_log, train
 from advdrive.config import ScenarioConfig
 from advdrive.experiment import Budget, train_agents
-from advdrive.sweep import LocalBackend, make_backend, make_specs, run_job, run_sweep, write_summary
+from advdrive.sweep import LocalBackend, make_backend, make_specs, run_group, run_sweep, write_summary
 from advdrive.sweep.cli import register
 from advdrive.sweep.runner import failed_path, result_path, run_path
 from advdrive.sweep.stats import bootstrap_ci, describe, iqm
@@ -51,9 +51,30 @@ def results_of(out: Path, specs) -> dict[str, dict]:
 def local_sweep(tmp_path_factory):
     out = tmp_path_factory.mktemp("local")
     specs = tiny_specs()
-    report = run_sweep(specs, out, LocalBackend(workers=2), progress=False)
+    report = run_sweep(specs, out, LocalBackend(workers=2), progress=False, group_size=1)  # one job a process
     assert report.ok and len(report.ran) == len(specs) == 8 and not report.skipped
     return out, specs
+
+
+def test_a_batched_sweep_lays_out_per_seed_results_as_one_job_at_a_time_does(local_sweep, tmp_path):
+    out, specs = local_sweep
+    seen = []
+    report = run_sweep(specs, tmp_path, LocalBackend(workers=1), job=_recording_group(seen), progress=False)
+    assert report.ok and sorted(report.ran) == sorted(s.id for s in specs)
+    assert sorted(seen) == [1, 1, 1, 1, 2, 2]  # ours-p1's two seeds stacked, per probability; planners alone
+    files = sorted(p.relative_to(tmp_path) for p in tmp_path.rglob("*") if p.is_file() and "runs" not in p.parts)
+    assert files == sorted(p.relative_to(out) for p in out.rglob("*") if p.is_file() and "runs" not in p.parts)
+    assert results_of(tmp_path, specs) == results_of(out, specs)
+    for spec in specs:
+        if spec.learns:
+            assert read_log(run_path(tmp_path, spec)) == read_log(run_path(out, spec))
+
+
+def _recording_group(seen):
+    def job(specs, run_dirs, report=None):
+        seen.append(len(specs))
+        return run_group(specs, run_dirs, report)
+    return job
 
 
 # ---- backends ----------------------------------------------------------------------------------
@@ -118,7 +139,7 @@ def test_killed_sweep_reruns_only_unfinished_jobs(local_sweep, tmp_path):
     specs = [s for s in ref_specs if s.adversary_prob == 0.02]  # ours-p1 seeds 0, 1, then p1 seeds 0, 1
     first, second = specs[0], specs[1]
     cmd = [sys.executable, "-m", "advdrive.sweep", "--methods", "ours-p1,p1", "--seeds", "2", "--adversary-prob",
-           "0.02", *CLI_TINY, "--workers", "1", "--no-progress", "--out", str(tmp_path)]
+           "0.02", *CLI_TINY, "--workers", "1", "--group-size", "1", "--no-progress", "--out", str(tmp_path)]
     proc = subprocess.Popen(cmd, start_new_session=True, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE)
     deadline = time.monotonic() + 120
     # kill once the first job is done and the second has checkpointed part of its training
@@ -133,7 +154,7 @@ def test_killed_sweep_reruns_only_unfinished_jobs(local_sweep, tmp_path):
     finished = {s.id: result_path(tmp_path, s).stat() for s in specs if result_path(tmp_path, s).is_file()}
     assert first.id in finished
 
-    report = run_sweep(specs, tmp_path, LocalBackend(workers=1), progress=False)
+    report = run_sweep(specs, tmp_path, LocalBackend(workers=1), progress=False)  # seed 1 alone: a group of one
     assert sorted(report.skipped) == sorted(finished) and report.ok
     assert sorted(report.ran) == sorted(s.id for s in specs if s.id not in finished)
     for job_id, before in finished.items():  # finished jobs were not rerun: their files are untouched
@@ -153,11 +174,11 @@ def test_killed_sweep_reruns_only_unfinished_jobs(local_sweep, tmp_path):
 
 
 # ---- failures ----------------------------------------------------------------------------------
-def flaky_job(spec: dict, run_dir: str) -> dict:
+def flaky_job(specs: list, run_dirs: list, report=None) -> list:
     """The sweep's job, except that P2 raises (a test hook: imported by the spawned workers)."""
-    if spec["method"] == "p2":
+    if any(spec["method"] == "p2" for spec in specs):
         raise RuntimeError("p2 is broken today")
-    return run_job(spec, run_dir)
+    return run_group(specs, run_dirs, report)
 
 
 def test_failing_job_is_reported_and_the_rest_complete(tmp_path):

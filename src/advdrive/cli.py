@@ -104,23 +104,50 @@ def cmd_evaluate(args: argparse.Namespace) -> int:
 
 
 def cmd_train(args: argparse.Namespace) -> int:
-    from .agents import DQNConfig, train
+    from .agents import DQNConfig, train_seeds
+    from .agents.dqn import seed_dirs
 
-    cfg = DQNConfig.from_dict({"agent": args.agent, "episodes": args.episodes, "seed": args.seed,
-                               "scenario": parse_overrides(args.set), **parse_hp(args.hp)})
+    seeds = args.seeds if args.seeds is not None else [args.seed]
+    base = {"agent": args.agent, "episodes": args.episodes, "scenario": parse_overrides(args.set), **parse_hp(args.hp)}
+    cfgs = [DQNConfig.from_dict({**base, "seed": s}) for s in seeds]
+    run_dirs = seed_dirs(args.out, seeds) if args.seeds is not None else [Path(args.out)]
     started = time.perf_counter()
     try:
-        log = train(cfg, args.out)
+        logs = train_seeds(cfgs, run_dirs)
     except KeyboardInterrupt as stop:
         print(f"\nadvdrive: {stop or 'interrupted'}", file=sys.stderr)
         return 130
     seconds = time.perf_counter() - started
-    last = log[-50:]
-    print(f"{cfg.agent}: {len(log)} episodes, {log[-1]['env_steps']:,} env steps; last 50 episodes: "
-          f"collision {sum(r['outcome'] == 'collision' for r in last) / len(last):.0%}, "
-          f"success {sum(r['outcome'] == 'success' for r in last) / len(last):.0%}; {seconds:.0f} s this call")
-    print(f"wrote {args.out}/episodes.csv and {args.out}/checkpoint/")
+    for seed, log, run_dir in zip(seeds, logs, run_dirs, strict=True):
+        last = log[-50:]
+        print(f"{args.agent} seed {seed}: {len(log)} episodes, {log[-1]['env_steps']:,} env steps; last 50 episodes: "
+              f"collision {sum(r['outcome'] == 'collision' for r in last) / len(last):.0%}, "
+              f"success {sum(r['outcome'] == 'success' for r in last) / len(last):.0%}; {run_dir}")
+    where = f"{args.out}/seed<s>/" if args.seeds is not None else f"{args.out}/"
+    print(f"wrote {where}episodes.csv and {where}checkpoint/ ({seconds:.0f} s this call)")
     return 0
+
+
+def parse_seeds(text: str) -> list[int]:
+    """``"0-4"`` -> [0, 1, 2, 3, 4]; ``"0,3,7"`` -> [0, 3, 7]; ranges and lists mix (``"0-2,5"``)."""
+    seeds: list[int] = []
+    for part in text.split(","):
+        part = part.strip()
+        low, dash, high = part.partition("-")
+        try:
+            values = list(range(int(low), int(high) + 1)) if dash else [int(part)]
+        except ValueError:
+            raise argparse.ArgumentTypeError(f"seeds are non-negative integers like 0-4 or 0,3,7, got {text!r}") \
+                from None
+        if dash and int(high) < int(low):
+            raise argparse.ArgumentTypeError(f"seed range {part!r} is reversed; write {high}-{low}")
+        seeds += values
+    if not seeds:
+        raise argparse.ArgumentTypeError("the seed list is empty")
+    duplicated = sorted({s for s in seeds if seeds.count(s) > 1})
+    if duplicated:
+        raise argparse.ArgumentTypeError(f"seed(s) {duplicated} appear more than once in {text!r}")
+    return seeds
 
 
 def parse_hp(pairs: list[str]) -> dict:
@@ -142,7 +169,8 @@ def cmd_reproduce(args: argparse.Namespace) -> int:
 
     out = args.out or ("results/full" if args.full else "results")
     table = reproduce(full=args.full, seeds=list(range(args.seeds)), out_dir=out, runs_dir=args.runs,
-                      workers=args.workers, human_records=args.human, scenario=parse_overrides(args.set))
+                      workers=args.workers, human_records=args.human, scenario=parse_overrides(args.set),
+                      group_size=args.group_size)
     from .experiment import table1_markdown
 
     print(table1_markdown(table))
@@ -181,11 +209,15 @@ def build_parser() -> argparse.ArgumentParser:
     ev.set_defaults(func=cmd_evaluate)
 
     from .agents import AGENTS
+    from .agents.groups import DEFAULT_GROUP_SIZE
 
     tr = sub.add_parser("train", help="train a DQN agent (resumes when RUN_DIR holds a checkpoint)")
     tr.add_argument("--agent", required=True, choices=list(AGENTS))
     tr.add_argument("--episodes", type=_positive_int, default=10_000)
-    tr.add_argument("--seed", type=int, default=0)
+    which = tr.add_mutually_exclusive_group()
+    which.add_argument("--seed", type=_non_negative_int, default=0, help="one seed, trained in RUN_DIR")
+    which.add_argument("--seeds", type=parse_seeds, metavar="0-4|0,3,7",
+                       help="several seeds stacked in one process, each in RUN_DIR/seed<s>/")
     tr.add_argument("--out", required=True, metavar="RUN_DIR")
     tr.add_argument("--hp", action="append", default=[], metavar="KEY=VALUE",
                     help="override a DQNConfig field, e.g. --hp batch_size=64 (see docs/agents.md)")
@@ -199,7 +231,9 @@ def build_parser() -> argparse.ArgumentParser:
     rp.add_argument("--seeds", type=_positive_int, default=1, help="training seeds per agent")
     rp.add_argument("--out", help="where Table 1 and Figure 2 go (default results/, with --full results/full/)")
     rp.add_argument("--runs", default="runs", help="where training runs live (resumed when rerun)")
-    rp.add_argument("--workers", type=_positive_int, help="training runs at a time (default: the cores)")
+    rp.add_argument("--workers", type=_positive_int, help="training processes at a time (default: the cores)")
+    rp.add_argument("--group-size", type=_positive_int, default=DEFAULT_GROUP_SIZE,
+                    help=f"seeds of an agent stacked in one process, at most (default {DEFAULT_GROUP_SIZE})")
     rp.add_argument("--human", default="results/human/sessions.jsonl", help="recorded human sessions, if any")
     rp.add_argument("--set", action="append", default=[], metavar="KEY=VALUE", help="override a ScenarioConfig field")
     rp.set_defaults(func=cmd_reproduce)
@@ -217,9 +251,22 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def _positive_int(text: str) -> int:
-    value = int(text)
+    try:
+        value = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"must be a positive integer, got {text!r}") from None
     if value < 1:
         raise argparse.ArgumentTypeError(f"must be a positive integer, got {text}")
+    return value
+
+
+def _non_negative_int(text: str) -> int:
+    try:
+        value = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"must be a non-negative integer, got {text!r}") from None
+    if value < 0:
+        raise argparse.ArgumentTypeError(f"must be a non-negative integer, got {text}")
     return value
 
 

@@ -18,7 +18,8 @@ from typing import Any
 
 import numpy as np
 
-from .agents.dqn import AGENTS, DQNConfig, read_log, train
+from .agents.dqn import AGENTS, DQNConfig, read_log
+from .agents.groups import DEFAULT_GROUP_SIZE, check_concurrent_memory, seed_groups, train_group
 from .config import ScenarioConfig
 from .evaluation import OUTCOMES, EvaluationResult, Rate, run_episodes
 from .files import save_figure_atomic, write_text_atomic
@@ -50,36 +51,33 @@ def run_dir_of(runs_dir: Path, budget: Budget, agent: str, seed: int) -> Path:
     return Path(runs_dir) / budget.name / f"{agent}-seed{seed}"
 
 
-def _train_job(cfg_dict: dict, run_dir: str, progress: bool = False) -> str:
-    train(DQNConfig.from_dict(cfg_dict), run_dir, progress=progress)
-    return run_dir
-
-
 def train_agents(agents: list[str], budget: Budget, seeds: list[int], runs_dir: Path, scenario: ScenarioConfig,
-                 workers: int, progress: bool = True) -> dict[tuple[str, int], Path]:
-    """Train every (agent, seed), ``workers`` at a time (each on one core) on the sweep's local backend
-    (:mod:`advdrive.sweep`); resumes finished work. A failed run does not stop the others; the first
+                 workers: int, progress: bool = True,
+                 group_size: int = DEFAULT_GROUP_SIZE) -> dict[tuple[str, int], Path]:
+    """Train every (agent, seed): the seeds of an agent stacked in one process (at most ``group_size``
+    at a time, :mod:`advdrive.agents.groups`), ``workers`` processes at a time (each on one core) on the
+    sweep's local backend; resumes finished work. A failed group does not stop the others; the first
     failure is raised once they have finished."""
-    from tqdm.auto import tqdm
+    from .sweep.backends import JobFailure, LocalBackend, TrainingProgress
 
-    from .sweep.backends import JobFailure, LocalBackend
-
-    jobs = {(a, s): run_dir_of(runs_dir, budget, a, s) for a in agents for s in seeds}
-    cfgs = {k: DQNConfig(agent=k[0], seed=k[1], episodes=budget.train_episodes, scenario=scenario) for k in jobs}
-    backend = LocalBackend(workers)
-    in_process = backend.in_process(len(jobs))  # then each run shows its own progress bar, as `advdrive train`
-    args = [(cfgs[k].to_dict(), str(d), progress and in_process) for k, d in jobs.items()]
+    keys = [(a, s) for a in agents for s in seeds]
+    jobs = {k: run_dir_of(runs_dir, budget, *k) for k in keys}
+    cfgs = {k: DQNConfig(agent=k[0], seed=k[1], episodes=budget.train_episodes, scenario=scenario) for k in keys}
+    groups = seed_groups([a for a, _ in keys], group_size)
+    check_concurrent_memory(cfgs[keys[0]], groups, workers)
+    args = [([cfgs[keys[i]].to_dict() for i in g], [str(jobs[keys[i]]) for i in g]) for g in groups]
+    bar = TrainingProgress(budget.train_episodes * len(keys), enabled=progress,
+                           desc=f"training {len(keys)} runs in {len(groups)} group(s)")
     failures: list[JobFailure] = []
-    bar = tqdm(total=len(jobs), desc="training runs", unit="run", disable=not progress or in_process)
-    for _, outcome in backend.run(_train_job, args):
+    backend = LocalBackend(workers)
+    for _, outcome in backend.run(train_group, args, on_progress=bar):
         if isinstance(outcome, JobFailure):
             failures.append(outcome)
-        bar.update(1)
     bar.close()
     if failures:
         first = failures[0]
         if first.exception is not None:
-            raise first.exception from (None if in_process else RuntimeError(f"in the worker:\n{first.traceback}"))
+            raise first.exception from RuntimeError(f"in the worker:\n{first.traceback}")
         raise RuntimeError(f"training failed: {first.error}\n{first.traceback}")
     return jobs
 
@@ -229,15 +227,16 @@ def curves_csv(curves: list[dict[str, Any]]) -> str:
 def reproduce(*, full: bool = False, seeds: list[int] | None = None, out_dir: str | Path = "results",
               runs_dir: str | Path = "runs", workers: int | None = None, budget: Budget | None = None,
               human_records: str | Path | None = None, scenario: ScenarioConfig | None = None,
-              progress: bool = True) -> dict[str, Any]:
+              progress: bool = True, group_size: int = DEFAULT_GROUP_SIZE) -> dict[str, Any]:
     """Train the three agents, test them and P1-P3, write Table 1 and Figure 2 under ``out_dir``."""
     started = time.monotonic()
     budget = budget or Budget.named(full)
     seeds = seeds or [0]
     scenario = scenario or ScenarioConfig()
     out_dir = Path(out_dir)
-    workers = workers or min(len(AGENTS) * len(seeds), os.cpu_count() or 1)
-    run_dirs = train_agents(list(AGENTS), budget, seeds, Path(runs_dir), scenario, workers, progress)
+    n_groups = len(seed_groups([a for a in AGENTS for _ in seeds], group_size))
+    workers = workers or min(n_groups, os.cpu_count() or 1)
+    run_dirs = train_agents(list(AGENTS), budget, seeds, Path(runs_dir), scenario, workers, progress, group_size)
     trained = time.monotonic()
     evals = evaluate_methods(list(AGENTS) + ["p1", "p2", "p3"], run_dirs, budget.test_episodes, scenario, progress)
     human = _human_row(human_records)

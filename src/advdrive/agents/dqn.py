@@ -384,6 +384,7 @@ class Trainer:
                  on_progress: Callable[[dict[str, float]], None] | None = None):
         _check_group(cfgs)
         self.cfg = cfg = cfgs[0]  # the shared settings (seed aside)
+        self.retired: list[Learner] = []  # every learner run() started with, finished or not
         self.progress, self.on_progress = progress, on_progress
         torch.set_num_threads(cfg.torch_threads)
         for d in run_dirs:
@@ -429,7 +430,7 @@ class Trainer:
     # -- the loop -------------------------------------------------------------------------
     def run(self) -> list[list[dict[str, Any]]]:
         """Train every learner to its episode budget; returns their episode logs."""
-        learners = list(self.learners)  # the stack shrinks as learners finish
+        learners = self.retired = list(self.learners)  # the stack shrinks as learners finish
         for learner in learners:
             checkpoint.write_log_csv(learner.run_dir, learner.log)
             learner.writer = _tensorboard(learner.run_dir, len(learner.log))
@@ -752,21 +753,31 @@ def train_seeds(cfgs: Sequence[DQNConfig], run_dirs: Sequence[str | Path], *, pr
     check_memory(cfgs[0], len(cfgs))
     state_dirs = [checkpoint.state_dir_of(d) for d in run_dirs]
     logs: dict[int, list[dict[str, Any]]] = {}
+    logged = [0] * len(cfgs)  # episodes each learner has so far (for progress reports)
     groups: dict[tuple, list[int]] = {}
     for k, state_dir in enumerate(state_dirs):
         if state_dir is None:
             groups.setdefault((0, 0, False), []).append(k)
             continue
         head = checkpoint.read_state_arrays(state_dir, prefixes=("counters", "log."))
-        if len(head["log.episode"]) >= cfgs[k].episodes:  # finished: nothing to train
+        logged[k] = len(head["log.episode"])
+        if logged[k] >= cfgs[k].episodes:  # finished: nothing to train
             logs[k] = _log_rows(head)
             if not (run_dirs[k] / "episodes.csv").is_file() or read_log(run_dirs[k]) != logs[k]:
                 checkpoint.write_log_csv(run_dirs[k], logs[k])  # the checkpoint's log is the true one
         else:
             groups.setdefault((*(int(v) for v in head["counters"][:2]), True), []).append(k)
+    steps_before = 0
     for (*_, resumed), members in groups.items():
+        report = None
+        if on_progress is not None:  # totals over all of this call's learners, not just this stack's
+            others = sum(logged[k] for k in range(len(cfgs)) if k not in members)
+
+            def report(fields, others=others, base=steps_before):
+                on_progress({**fields, "episodes": fields["episodes"] + others,
+                             "env_steps": fields["env_steps"] + base})
         trainer = Trainer([cfgs[k] for k in members], [run_dirs[k] for k in members], progress=progress,
-                          on_progress=on_progress)
+                          on_progress=report)
         if resumed:
             for i, k in enumerate(members):
                 model, arrays, _ = checkpoint.read_state(state_dirs[k])
@@ -774,6 +785,10 @@ def train_seeds(cfgs: Sequence[DQNConfig], run_dirs: Sequence[str | Path], *, pr
                 del model, arrays
         for k, log in zip(members, trainer.run(), strict=True):
             logs[k] = log
+            logged[k] = len(log)
+        steps_before += Trainer.total_env_steps(trainer.retired)
+    if on_progress is not None:
+        on_progress({"episodes": sum(logged), "env_steps": steps_before, "steps_s": 0.0})
     return [logs[k] for k in range(len(cfgs))]
 
 

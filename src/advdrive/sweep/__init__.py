@@ -2,9 +2,9 @@
 or a Ray cluster, resumable, with statistics over seeds (``advdrive sweep``; docs/sweeps.md)."""
 
 from .backends import JobFailure, LocalBackend, RayBackend, make_backend
-from .jobs import JobSpec, make_specs, run_job
+from .jobs import JobSpec, make_specs, run_group, run_job
 from .report import write_summary
 from .runner import SweepReport, run_sweep
 
 __all__ = ["JobFailure", "JobSpec", "LocalBackend", "RayBackend", "SweepReport", "make_backend", "make_specs",
-           "run_job", "run_sweep", "write_summary"]
+           "run_group", "run_job", "run_sweep", "write_summary"]

@@ -3,6 +3,10 @@
 Both take a module-level function and a list of argument tuples and yield ``(index, outcome)`` as jobs
 finish, in any order. An outcome is the function's return value, or a :class:`JobFailure` when it
 raised or its worker died: one failed job never stops the others.
+
+With ``on_progress``, each job is called with one more argument, ``report``: calling
+``report(fields)`` in the worker reaches ``on_progress(index, fields)`` in the driver while the
+job runs (through a queue: a multiprocessing manager's locally, a Ray queue actor on Ray).
 """
 
 from __future__ import annotations
@@ -10,9 +14,11 @@ from __future__ import annotations
 import multiprocessing
 import os
 import pickle
+import queue
+import time
 import traceback
 from collections.abc import Callable, Iterator, Sequence
-from concurrent.futures import Future, ProcessPoolExecutor, as_completed
+from concurrent.futures import FIRST_COMPLETED, Future, ProcessPoolExecutor, wait
 from dataclasses import dataclass
 from typing import Any, Protocol
 
@@ -26,12 +32,39 @@ class JobFailure:
     exception: BaseException | None = None  # the original, where it survived the trip back
 
 
+ProgressCallback = Callable[[int, dict], None]
+
+
 class Backend(Protocol):
     def describe(self) -> str: ...
 
-    def run(self, fn: Callable[..., Any], jobs: Sequence[tuple]) -> Iterator[tuple[int, Any]]: ...
+    def run(self, fn: Callable[..., Any], jobs: Sequence[tuple],
+            on_progress: ProgressCallback | None = None) -> Iterator[tuple[int, Any]]: ...
 
     def close(self) -> None: ...
+
+
+@dataclass(frozen=True)
+class QueueReport:
+    """A job's ``report``: puts ``(index, fields)`` on a queue the driver drains. Picklable."""
+
+    channel: Any
+    index: int
+
+    def __call__(self, fields: dict) -> None:
+        try:
+            self.channel.put_nowait((self.index, dict(fields)))
+        except Exception:  # progress is best effort: a full or closed queue never fails the job
+            pass
+
+
+def _drain(channel: Any, on_progress: ProgressCallback) -> None:
+    while True:
+        try:
+            index, fields = channel.get_nowait()
+        except (queue.Empty, Exception):
+            return
+        on_progress(index, fields)
 
 
 def call_safely(fn: Callable[..., Any], *args: Any) -> Any:
@@ -80,19 +113,32 @@ class LocalBackend:
     def in_process(self, n_jobs: int) -> bool:
         return self.workers == 1 or n_jobs <= 1
 
-    def run(self, fn: Callable[..., Any], jobs: Sequence[tuple]) -> Iterator[tuple[int, Any]]:
+    def run(self, fn: Callable[..., Any], jobs: Sequence[tuple],
+            on_progress: ProgressCallback | None = None) -> Iterator[tuple[int, Any]]:
         if self.in_process(len(jobs)):
             for i, args in enumerate(jobs):
-                yield i, call_safely(fn, *args)
+                extra = () if on_progress is None else (lambda fields, i=i: on_progress(i, fields),)
+                yield i, call_safely(fn, *args, *extra)
             return
-        pool = ProcessPoolExecutor(max_workers=min(self.workers, len(jobs)),
-                                   mp_context=multiprocessing.get_context("spawn"), initializer=limit_threads)
+        context = multiprocessing.get_context("spawn")
+        manager = context.Manager() if on_progress is not None else None
+        channel = manager.Queue() if manager is not None else None
+        pool = ProcessPoolExecutor(max_workers=min(self.workers, len(jobs)), mp_context=context,
+                                   initializer=limit_threads)
         try:
-            futures = {pool.submit(call_safely, fn, *args): i for i, args in enumerate(jobs)}
-            for future in as_completed(futures):
-                yield futures[future], _outcome(future)
+            futures = {pool.submit(call_safely, fn, *args, *(() if channel is None else (QueueReport(channel, i),))): i
+                       for i, args in enumerate(jobs)}
+            pending = set(futures)
+            while pending:
+                done, pending = wait(pending, timeout=0.5, return_when=FIRST_COMPLETED)
+                if channel is not None:
+                    _drain(channel, on_progress)
+                for future in done:
+                    yield futures[future], _outcome(future)
         finally:  # also on Ctrl-C or an abandoned iterator: start nothing new, let running jobs end
             pool.shutdown(wait=True, cancel_futures=True)
+            if manager is not None:
+                manager.shutdown()
 
     def close(self) -> None:
         pass
@@ -132,13 +178,22 @@ class RayBackend:
         nodes = sum(1 for node in self.ray.nodes() if node.get("Alive"))
         return f"ray, {nodes} node(s), {cpus} CPUs"
 
-    def run(self, fn: Callable[..., Any], jobs: Sequence[tuple]) -> Iterator[tuple[int, Any]]:
+    def run(self, fn: Callable[..., Any], jobs: Sequence[tuple],
+            on_progress: ProgressCallback | None = None) -> Iterator[tuple[int, Any]]:
         task = self.ray.remote(num_cpus=1)(_ray_task)
-        refs = {task.remote(fn, *args): i for i, args in enumerate(jobs)}
+        channel = None
+        if on_progress is not None:
+            from ray.util.queue import Queue
+
+            channel = Queue()
+        refs = {task.remote(fn, *args, *(() if channel is None else (QueueReport(channel, i),))): i
+                for i, args in enumerate(jobs)}
         pending = list(refs)
         try:
             while pending:
-                done, pending = self.ray.wait(pending, num_returns=1)
+                done, pending = self.ray.wait(pending, num_returns=1, timeout=0.5)
+                if channel is not None:
+                    _drain(channel, on_progress)
                 for ref in done:
                     try:
                         outcome = self.ray.get(ref)
@@ -148,6 +203,8 @@ class RayBackend:
         finally:
             for ref in pending:  # Ctrl-C or an abandoned iterator: do not leave jobs queued on the cluster
                 self.ray.cancel(ref)
+            if channel is not None:
+                channel.shutdown()
 
     def close(self) -> None:
         if self.started:
@@ -157,6 +214,33 @@ class RayBackend:
 def _ray_task(fn: Callable[..., Any], *args: Any) -> Any:
     limit_threads()
     return call_safely(fn, *args)
+
+
+class TrainingProgress:
+    """One bar over the training inside the workers: episodes done of all, env steps/s, ETA.
+
+    Jobs report ``{"episodes": done, "env_steps": n}`` (their totals so far); the bar shows the sum."""
+
+    def __init__(self, total_episodes: int, *, enabled: bool = True, desc: str = "training"):
+        from tqdm.auto import tqdm
+
+        self.bar = tqdm(total=total_episodes, desc=desc, unit="ep", disable=not enabled or total_episodes == 0,
+                        smoothing=0.05)
+        self.latest: dict[int, dict] = {}
+        self.t0 = time.monotonic()
+        self.steps0: dict[int, int] = {}
+
+    def __call__(self, index: int, fields: dict) -> None:
+        self.steps0.setdefault(index, int(fields.get("env_steps", 0)))
+        self.latest[index] = fields
+        done = sum(int(f.get("episodes", 0)) for f in self.latest.values())
+        steps = sum(int(f.get("env_steps", 0)) - self.steps0[i] for i, f in self.latest.items())
+        self.bar.update(done - self.bar.n)
+        self.bar.set_postfix(steps_s=f"{steps / max(time.monotonic() - self.t0, 1e-9):,.0f}",
+                             jobs=len(self.latest), refresh=False)
+
+    def close(self) -> None:
+        self.bar.close()
 
 
 def make_backend(*, ray: bool = False, address: str | None = None, workers: int | None = None) -> Backend:

@@ -6,6 +6,7 @@ import argparse
 import sys
 from pathlib import Path
 
+from ..agents.groups import DEFAULT_GROUP_SIZE
 from ..cli import _positive_int
 
 DEFAULT_METHODS = "ours-p1,primitive,p1,p2,p3"
@@ -38,6 +39,9 @@ def register(subparsers) -> None:
                     "--adversary-prob)")
     sw.add_argument("--hp", action="append", default=[], metavar="KEY=VALUE",
                     help="override a DQNConfig field for every learning job, e.g. --hp batch_size=64")
+    sw.add_argument("--group-size", type=_positive_int, default=DEFAULT_GROUP_SIZE,
+                    help="learning jobs that differ only by seed train stacked in one process, this many at most "
+                    f"(default {DEFAULT_GROUP_SIZE}, from benchmarks/train_throughput.py)")
     sw.add_argument("--no-progress", action="store_true", help="no progress bar")
     sw.set_defaults(func=cmd_sweep)
 
@@ -62,7 +66,7 @@ def cmd_sweep(args: argparse.Namespace) -> int:
     try:
         print(f"{len(specs)} jobs, {len(finished)} finished before; running the rest on {backend.describe()}",
               file=sys.stderr)
-        report = run_sweep(specs, out, backend, progress=not args.no_progress)
+        report = run_sweep(specs, out, backend, progress=not args.no_progress, group_size=args.group_size)
     except KeyboardInterrupt:
         print("\nadvdrive: sweep interrupted; rerun the same command to resume", file=sys.stderr)
         return 130

@@ -11,6 +11,7 @@ import json
 import os
 import socket
 import time
+from collections.abc import Callable
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import Any
@@ -116,23 +117,53 @@ def make_specs(methods: list[str], seeds: list[int], adversary_probs: list[float
     return specs
 
 
-def run_job(spec: dict[str, Any], run_dir: str) -> dict[str, Any]:
-    """Train (learners, in ``run_dir``; resumes), then test on the held-out seeds; returns the result.
+def group_key(spec: JobSpec) -> tuple:
+    """Jobs with equal keys differ only by seed: their training can be stacked in one process."""
+    d = spec.to_dict()
+    d.pop("seed")
+    return (json.dumps(d, sort_keys=True),) if spec.learns else ("planner", spec.id)
 
-    The result goes back to the caller, which writes it: on a cluster without shared storage the
+
+def run_group(specs: list[dict[str, Any]], run_dirs: list[str],
+              report: Callable[[dict], None] | None = None) -> list[dict[str, Any]]:
+    """Train the group's learners stacked in this process (each in its ``run_dir``; resumes), then
+    test each on its held-out seeds; returns one result per job, in order.
+
+    The results go back to the caller, which writes them: on a cluster without shared storage the
     driver still gets every result."""
-    from ..agents.dqn import train
+    from ..agents.dqn import train_seeds
+
+    jobs = [JobSpec.from_dict(s) for s in specs]
+    started = time.monotonic()
+    if jobs[0].learns:
+        train_seeds([j.dqn_config() for j in jobs], [Path(d) for d in run_dirs], progress=False, on_progress=report)
+    trained = time.monotonic()
+    results = []
+    for job, run_dir in zip(jobs, run_dirs, strict=True):
+        result = _test(job, run_dir)
+        share = (trained - started) / len(jobs)  # the group's training, split evenly
+        result["run"] = {"host": socket.gethostname(), "pid": os.getpid(),
+                         "wall_s": share + time.monotonic() - trained, "group_size": len(jobs)}
+        trained = time.monotonic()
+        results.append(result)
+    return results
+
+
+def run_job(spec: dict[str, Any], run_dir: str) -> dict[str, Any]:
+    """One job alone: a group of one."""
+    return run_group([spec], [run_dir])[0]
+
+
+def _test(job: JobSpec, run_dir: str) -> dict[str, Any]:
+    """A trained (or planner) job's test episodes and, for learners, its learning curve."""
     from ..agents.policy import GreedyAgent
     from ..evaluation import run_episodes
     from ..experiment import learning_curves
     from ..planners import make_planner
 
-    job = JobSpec.from_dict(spec)
-    started = time.monotonic()
     scenario = job.scenario_config()
     curve = None
     if job.learns:
-        train(job.dqn_config(), run_dir, progress=False)
         policy = GreedyAgent.from_checkpoint(run_dir, expect_agent=job.method)
         curve = learning_curves({(job.method, job.seed): Path(run_dir)}, block=job.curve_block)
     else:
@@ -143,7 +174,6 @@ def run_job(spec: dict[str, Any], run_dir: str) -> dict[str, Any]:
 
     evaluation = run_episodes(policy, job.test_episodes, seed=job.test_seed, num_envs=min(64, job.test_episodes),
                               config=scenario, policy_name=job.method, progress=False)
+    # "run" (where and how long) is added by the caller: not part of the result proper
     return {"id": job.id, "spec": job.to_dict(), "test_seed": job.test_seed, "evaluation": evaluation.to_dict(),
-            "curve": curve,
-            # where and how long: not part of the result proper (two runs of a spec differ only here)
-            "run": {"host": socket.gethostname(), "pid": os.getpid(), "wall_s": time.monotonic() - started}}
+            "curve": curve}

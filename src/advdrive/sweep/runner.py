@@ -20,8 +20,9 @@ from pathlib import Path
 from typing import Any
 
 from ..files import write_text_atomic
-from .backends import Backend, JobFailure
-from .jobs import JobSpec, run_job
+from ..agents.groups import DEFAULT_GROUP_SIZE, check_concurrent_memory, seed_groups
+from .backends import Backend, JobFailure, LocalBackend, TrainingProgress
+from .jobs import JobSpec, group_key, run_group
 
 
 def result_path(out: Path, spec: JobSpec) -> Path:
@@ -73,29 +74,42 @@ def finished_jobs(out: Path, specs: Sequence[JobSpec]) -> set[str]:
 
 
 def run_sweep(specs: Sequence[JobSpec], out_dir: str | Path, backend: Backend, *,
-              job: Callable[[dict[str, Any], str], dict[str, Any]] = run_job, progress: bool = True) -> SweepReport:
-    """Run every job of ``specs`` that has no result yet; returns what was skipped, ran and failed."""
+              job: Callable[..., list[dict[str, Any]]] = run_group, progress: bool = True,
+              group_size: int = DEFAULT_GROUP_SIZE) -> SweepReport:
+    """Run every job of ``specs`` that has no result yet; returns what was skipped, ran and failed.
+
+    Learning jobs that differ only by seed run as groups of up to ``group_size``, stacked in one
+    backend job (``job(spec_dicts, run_dirs, report)`` returns one result per spec); each result is
+    still written, resumed and reported per job."""
     from tqdm.auto import tqdm
 
     out = Path(out_dir).resolve()  # absolute: workers (Ray) may start elsewhere
     finished = finished_jobs(out, specs)
     report = SweepReport(skipped=[s.id for s in specs if s.id in finished])
     todo = [s for s in specs if s.id not in finished]
+    groups = seed_groups([group_key(s) for s in todo], group_size)
+    learning = [g for g in groups if todo[g[0]].learns]
+    if learning and isinstance(backend, LocalBackend):  # on Ray each worker checks its own memory
+        check_concurrent_memory(todo[learning[0][0]].dqn_config(), learning, backend.workers)
+    training = TrainingProgress(sum(todo[g[0]].train_episodes * len(g) for g in learning),
+                                enabled=progress, desc="training in the workers")
     bar = tqdm(total=len(todo), desc="sweep jobs", unit="job", disable=not progress or not todo)
-    for i, outcome in backend.run(job, [(s.to_dict(), str(run_path(out, s))) for s in todo]):
-        spec = todo[i]
-        if isinstance(outcome, JobFailure):
-            write_text_atomic(failed_path(out, spec), json.dumps(
-                {"id": spec.id, "spec": spec.to_dict(), "error": outcome.error, "traceback": outcome.traceback},
-                indent=2))
-            report.failed[spec.id] = outcome
-            if progress:  # now, not only at the end of a long sweep
-                bar.write(f"failed: {spec.id}: {outcome.error}", file=sys.stderr)
-        else:
-            write_text_atomic(result_path(out, spec), json.dumps(outcome))
-            failed_path(out, spec).unlink(missing_ok=True)
-            report.ran.append(spec.id)
-        bar.update(1)
+    args = [([todo[i].to_dict() for i in g], [str(run_path(out, todo[i])) for i in g]) for g in groups]
+    for index, outcome in backend.run(job, args, on_progress=training):
+        for i, spec in enumerate(todo[j] for j in groups[index]):
+            if isinstance(outcome, JobFailure):
+                write_text_atomic(failed_path(out, spec), json.dumps(
+                    {"id": spec.id, "spec": spec.to_dict(), "error": outcome.error, "traceback": outcome.traceback},
+                    indent=2))
+                report.failed[spec.id] = outcome
+                if progress:  # now, not only at the end of a long sweep
+                    bar.write(f"failed: {spec.id}: {outcome.error}", file=sys.stderr)
+            else:
+                write_text_atomic(result_path(out, spec), json.dumps(outcome[i]))
+                failed_path(out, spec).unlink(missing_ok=True)
+                report.ran.append(spec.id)
+            bar.update(1)
         bar.set_postfix(failed=len(report.failed), refresh=False)
+    training.close()
     bar.close()
     return report

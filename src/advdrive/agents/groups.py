@@ -1,0 +1,47 @@
+"""Training runs that differ only by seed, grouped to train stacked in one process (one core).
+
+``advdrive reproduce`` and ``advdrive sweep`` split their learning jobs into such groups and run
+each group as one job of their backend; results and resume stay per run directory.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Callable, Sequence
+from pathlib import Path
+
+from .dqn import DQNConfig, check_memory, train_seeds
+
+# Learners per process: BENCHMARKS.md (stacked training) shows the update's cost per learner falling
+# until about 8 learners and flat after; more learners per group only lengthen the longest job.
+DEFAULT_GROUP_SIZE = 8
+
+
+def seed_groups(keys: Sequence, size: int) -> list[list[int]]:
+    """Indices of ``keys`` grouped by equal key, each group split into near-equal chunks of at most
+    ``size`` (10 seeds with size 8 give 5 + 5, not 8 + 2: the longest job is what the pool waits on)."""
+    if size < 1:
+        raise ValueError(f"group size must be >= 1, got {size}")
+    by_key: dict = {}
+    for i, key in enumerate(keys):
+        by_key.setdefault(key, []).append(i)
+    chunks = []
+    for members in by_key.values():
+        n = math.ceil(len(members) / size)
+        bounds = [round(j * len(members) / n) for j in range(n + 1)]
+        chunks += [members[a:b] for a, b in zip(bounds, bounds[1:], strict=False)]
+    return chunks
+
+
+def check_concurrent_memory(cfg: DQNConfig, groups: Sequence[Sequence[int]], workers: int) -> None:
+    """The ``workers`` largest groups run at once: refuse before any work if their buffers cannot fit."""
+    largest = sorted((len(g) for g in groups), reverse=True)[:max(1, workers)]
+    check_memory(cfg, sum(largest))
+
+
+def train_group(cfg_dicts: list[dict], run_dirs: list[str],
+                report: Callable[[dict], None] | None = None) -> list[str]:
+    """A backend job: train the group's learners stacked in this process (resuming each run)."""
+    train_seeds([DQNConfig.from_dict(d) for d in cfg_dicts], [Path(d) for d in run_dirs], progress=False,
+                on_progress=report)
+    return run_dirs
