@@ -1,20 +1,26 @@
-"""Training throughput: env steps per second of our DQN against Stable-Baselines3's DQN with the
-same hyperparameters on our env, measured side by side in one run, plus the arithmetic rate of
-our update against this machine's float32 matrix-product rate, and the time of one greedy
-decision of each agent (network, plus the planner for ours-p1 / ours-p3).
+"""Training throughput: aggregate env steps per second of K stacked learners in one process on one
+core (K = 1, 2, 4, 8, 16), beside Stable-Baselines3's DQN with the same hyperparameters (one process,
+one core) and the unstacked trainer this project had before (read from git), measured side by side
+in one run; the update's arithmetic rate against one core's matrix-product rate, with where the time
+of a vector step goes; and the time of one greedy decision of each agent.
 
-    .venv/bin/python benchmarks/train_throughput.py [--steps 6000] [--quick]
+    .venv/bin/python benchmarks/train_throughput.py [--quick]
 
-Both learners start updating after ``learning_starts`` (1,000) env steps; the figure is the rate
-over the steps after that, so it includes acting, env steps, replay and updates.
+Every learner starts updating after ``learning_starts`` (1,000) env steps; the figures are rates over
+the steps after that, so they include acting, env steps, replay sampling and updates.
 """
 
 from __future__ import annotations
 
 import argparse
+import dataclasses
+import importlib.util
 import json
 import platform
 import statistics
+import subprocess
+import sys
+import tempfile
 import time
 from pathlib import Path
 
@@ -24,26 +30,54 @@ import torch
 
 import advdrive
 from advdrive.agents import DQNConfig, Trainer
+from advdrive.agents.dqn import StackedQ, dqn_update, fresh_networks, make_optimizer, sample_stacked
 from advdrive.agents.policy import GreedyAgent
 
 RESULTS = Path(__file__).parent / "results" / "train_throughput.json"
+LEGACY_COMMIT = "c2f5407"  # the last commit with the one-network trainer
+STACKS = (1, 2, 4, 8, 16)
 
 
-def ours_steps_per_s(cfg: DQNConfig, steps: int, tmp: Path) -> tuple[float, float]:
-    """(env steps/s after learning starts, updates/s over the same window)."""
-    trainer = Trainer(cfg, tmp / f"{cfg.agent}-{cfg.train_frequency}-{cfg.num_envs}", progress=False)
+def ours(cfg: DQNConfig, k: int, vector_steps: int, tmp: Path) -> dict[str, float]:
+    """Aggregate env steps/s and updates/s (per learner) of k stacked learners after learning starts."""
+    trainer = Trainer([dataclasses.replace(cfg, seed=s) for s in range(k)],
+                      [tmp / f"{cfg.agent}-{cfg.train_frequency}-{k}-{s}" for s in range(k)], progress=False)
+    while trainer.vector_steps * cfg.num_envs < cfg.learning_starts:
+        trainer.step()
+    s0, u0, t0 = trainer.total_env_steps(trainer.learners), trainer.updates, time.perf_counter()
+    for _ in range(vector_steps):
+        trainer.step()
+    dt = time.perf_counter() - t0
+    return {"steps_s": (trainer.total_env_steps(trainer.learners) - s0) / dt, "updates_s": (trainer.updates - u0) / dt}
+
+
+def legacy(cfg: DQNConfig, vector_steps: int, tmp: Path) -> dict[str, float] | None:
+    """The one-network trainer of commit LEGACY_COMMIT, loaded from git into this package."""
+    try:
+        source = subprocess.run(["git", "show", f"{LEGACY_COMMIT}:src/advdrive/agents/dqn.py"], capture_output=True,
+                                text=True, check=True, cwd=Path(__file__).parent).stdout
+    except (OSError, subprocess.CalledProcessError):
+        return None
+    path = tmp / "legacy_dqn.py"
+    path.write_text(source)
+    spec = importlib.util.spec_from_file_location("advdrive.agents._legacy_dqn", path)
+    module = importlib.util.module_from_spec(spec)
+    sys.modules[spec.name] = module
+    spec.loader.exec_module(module)
+    old_cfg = module.DQNConfig.from_dict(cfg.to_dict())
+    trainer = module.Trainer(old_cfg, tmp / f"legacy-{cfg.train_frequency}", progress=False)
     trainer.obs, trainer.infos = trainer.env.reset(seed=0)
     trainer.replay.start(trainer.obs.reshape(cfg.num_envs, -1))
     while trainer.env_steps < cfg.learning_starts:
         trainer.step()
     s0, u0, t0 = trainer.env_steps, trainer.updates, time.perf_counter()
-    while trainer.env_steps < cfg.learning_starts + steps:
+    for _ in range(vector_steps):
         trainer.step()
     dt = time.perf_counter() - t0
-    return (trainer.env_steps - s0) / dt, (trainer.updates - u0) / dt
+    return {"steps_s": (trainer.env_steps - s0) / dt, "updates_s": (trainer.updates - u0) / dt}
 
 
-def sb3_steps_per_s(cfg: DQNConfig, steps: int) -> float:
+def sb3(cfg: DQNConfig, steps: int) -> float:
     from stable_baselines3 import DQN
 
     env = gym.make(advdrive.FLAT_ENV_ID, config=cfg.scenario, vehicle_list=False)
@@ -61,22 +95,50 @@ def sb3_steps_per_s(cfg: DQNConfig, steps: int) -> float:
 
 
 def update_flops(cfg: DQNConfig) -> float:
-    """Multiply-adds x 2 of one update: online forward, target forward, backward (about twice a
-    forward, the first layer's input gradient skipped)."""
-    sizes = [int(np.prod(cfg.scenario.grid_shape)), *cfg.hidden_sizes, cfg.n_actions]
+    """Multiply-adds x 2 of one learner's update: online forward, target forward, backward (about
+    twice a forward, the first layer's input gradient skipped)."""
+    sizes = [cfg.obs_size, *cfg.hidden_sizes, cfg.n_actions]
     forward = sum(2 * cfg.batch_size * a * b for a, b in zip(sizes, sizes[1:], strict=False))
     first = 2 * cfg.batch_size * sizes[0] * sizes[1]
     return forward + forward + (2 * forward - first)
 
 
-def matmul_gflops(threads: int) -> float:
-    torch.set_num_threads(threads)
-    a = torch.rand(2048, 2048)
+def matmul_gflops(n: int = 1024) -> float:
+    """float32 matrix product on the current torch threads (the arithmetic ceiling)."""
+    a = torch.rand(n, n)
     a @ a
     t0 = time.perf_counter()
-    for _ in range(10):
+    for _ in range(20):
         a @ a
-    return 10 * 2 * 2048**3 / (time.perf_counter() - t0) / 1e9
+    return 20 * 2 * n**3 / (time.perf_counter() - t0) / 1e9
+
+
+def bare_update_ms(cfg: DQNConfig, k: int, n: int = 200) -> tuple[float, float]:
+    """(update alone, sampling alone) in ms for k stacked learners on batches from filled buffers."""
+    from advdrive.agents.dqn import ReplayBuffer
+
+    nets = fresh_networks([dataclasses.replace(cfg, seed=s) for s in range(k)])
+    online, target = StackedQ.from_networks(nets), StackedQ.from_networks(nets)
+    opt = make_optimizer(online, cfg)
+    replays = [ReplayBuffer(4000, cfg.num_envs, cfg.obs_size) for _ in range(k)]
+    rng = np.random.default_rng(0)
+    for r in replays:
+        r.start(rng.random((cfg.num_envs, cfg.obs_size), dtype=np.float32))
+        for _ in range(400):
+            r.add(rng.integers(0, 4, cfg.num_envs), rng.random(cfg.num_envs), np.zeros(cfg.num_envs, bool),
+                  np.ones(cfg.num_envs, bool), rng.random((cfg.num_envs, cfg.obs_size), dtype=np.float32))
+    rngs = [np.random.default_rng(s) for s in range(k)]
+    batch = sample_stacked(replays, rngs, cfg.batch_size)
+    for _ in range(20):
+        dqn_update(online, target, opt, batch, cfg.gamma, cfg.max_grad_norm)
+    t0 = time.perf_counter()
+    for _ in range(n):
+        dqn_update(online, target, opt, batch, cfg.gamma, cfg.max_grad_norm)
+    t1 = time.perf_counter()
+    for _ in range(n):
+        sample_stacked(replays, rngs, cfg.batch_size)
+    t2 = time.perf_counter()
+    return 1e3 * (t1 - t0) / n, 1e3 * (t2 - t1) / n
 
 
 def decision_latency_us(agent: str, n: int = 300) -> tuple[float, float]:
@@ -84,7 +146,7 @@ def decision_latency_us(agent: str, n: int = 300) -> tuple[float, float]:
     from advdrive.agents import q_network
 
     cfg = DQNConfig(agent=agent)
-    net = q_network(int(np.prod(cfg.scenario.grid_shape)), cfg.n_actions, cfg.hidden_sizes)
+    net = q_network(cfg.obs_size, cfg.n_actions, cfg.hidden_sizes)
     with torch.no_grad():  # make the planner the greedy choice: its latency is the worst case
         net[-1].bias[-1] = 100.0 if cfg.planners else 0.0
     policy = GreedyAgent(net, cfg)
@@ -102,36 +164,62 @@ def decision_latency_us(agent: str, n: int = 300) -> tuple[float, float]:
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__)
-    parser.add_argument("--steps", type=int, default=6000, help="timed env steps after learning starts")
-    parser.add_argument("--quick", action="store_true")
+    parser.add_argument("--quick", action="store_true", help="a third of the timed steps")
     args = parser.parse_args()
-    steps = 1500 if args.quick else args.steps
-    tmp = Path("/tmp/advdrive-train-bench")
-    print(f"training throughput, {time.strftime('%Y-%m-%d %H:%M UTC', time.gmtime())}, "
-          f"{platform.processor() or 'cpu'}, torch {torch.__version__}, timed {steps:,} env steps "
-          f"after {DQNConfig().learning_starts:,} learning starts")
-    results: dict = {"steps": steps, "rows": []}
-    for label, freq in (("one update per 4 env steps (our default)", 4), ("one update per env step", 1)):
-        sb3 = sb3_steps_per_s(DQNConfig(train_frequency=freq), steps)
-        print(f"  {label:42s} SB3 DQN, primitive, 1 env      {sb3:8,.0f} env steps/s")
-        for agent, n_envs in (("primitive", 8), ("primitive", 1), ("ours-p1", 8), ("ours-p3", 8)):
-            cfg = DQNConfig(agent=agent, train_frequency=freq, num_envs=n_envs)
-            ours, updates = ours_steps_per_s(cfg, steps, tmp)
-            row = {"setting": label, "train_frequency": freq, "agent": agent, "num_envs": n_envs,
-                   "ours_steps_s": ours, "ours_updates_s": updates, "sb3_steps_s": sb3}
-            results["rows"].append(row)
-            print(f"  {label:42s} ours, {agent:9s}, {n_envs} envs  {ours:8,.0f} env steps/s, {updates:6,.0f} updates/s"
-                  f"  {ours / sb3:5.1f}x SB3")
-    cfg = DQNConfig()
-    flops = update_flops(cfg)
-    peak = matmul_gflops(2)
-    best_updates = max(r["ours_updates_s"] for r in results["rows"] if r["agent"] == "primitive")
-    achieved = best_updates * flops / 1e9
-    results.update(update_mflop=flops / 1e6, matmul_gflops_2_threads=peak, update_gflops=achieved)
-    print(f"\nupdate arithmetic: {flops / 1e6:.1f} MFLOP per update (batch {cfg.batch_size}); "
-          f"{best_updates:,.0f} updates/s = {achieved:.2f} GFLOP/s = {100 * achieved / peak:.1f}% of the "
-          f"float32 matrix-product rate ({peak:.0f} GFLOP/s, 2048^2, 2 threads)")
+    scale = 3 if args.quick else 1
     torch.set_num_threads(1)
+    import numba
+
+    numba.set_num_threads(1)
+    print(f"training throughput, {time.strftime('%Y-%m-%d %H:%M UTC', time.gmtime())}, "
+          f"{platform.processor() or 'cpu'}, torch {torch.__version__}, one core (1 torch thread, 1 numba thread)")
+    results: dict = {"rows": [], "legacy_commit": LEGACY_COMMIT}
+    with tempfile.TemporaryDirectory() as scratch:
+        tmp = Path(scratch)
+        for freq, vector_steps, sb3_steps in ((4, 480 // scale, 4000 // scale), (1, 160 // scale, 1500 // scale)):
+            cfg = DQNConfig(train_frequency=freq)
+            peer = sb3(cfg, sb3_steps)
+            old = legacy(cfg, vector_steps, tmp)
+            print(f"\ntrain_frequency {freq} (one update per {freq} env steps), primitive agent, 8 envs per learner")
+            print(f"  {'SB3 DQN (1 env)':34s} {peer:9,.0f} env steps/s")
+            if old is not None:
+                print(f"  {'previous trainer (one network)':34s} {old['steps_s']:9,.0f} env steps/s "
+                      f"{old['steps_s'] / peer:6.1f}x SB3")
+            for k in STACKS:
+                row = ours(cfg, k, vector_steps, tmp)
+                row.update(train_frequency=freq, learners=k, agent="primitive", sb3_steps_s=peer,
+                           legacy_steps_s=None if old is None else old["steps_s"])
+                results["rows"].append(row)
+                print(f"  {f'stacked, K = {k:2d} learners':34s} {row['steps_s']:9,.0f} env steps/s "
+                      f"{row['steps_s'] / peer:6.1f}x SB3  ({row['updates_s']:5,.0f} updates/s per learner)")
+            k = 8
+            row = ours(dataclasses.replace(cfg, agent="ours-p1"), k, vector_steps, tmp)
+            row.update(train_frequency=freq, learners=k, agent="ours-p1", sb3_steps_s=peer)
+            results["rows"].append(row)
+            print(f"  {'stacked, K =  8, ours-p1':34s} {row['steps_s']:9,.0f} env steps/s "
+                  f"{row['steps_s'] / peer:6.1f}x SB3")
+
+    cfg = DQNConfig()
+    flops, peak = update_flops(cfg), matmul_gflops()
+    print(f"\nthe update: {flops / 1e6:.1f} MFLOP per learner (batch {cfg.batch_size}); one core's float32 matrix "
+          f"product: {peak:.0f} GFLOP/s (1024^2)")
+    results.update(update_mflop=flops / 1e6, matmul_gflops_1_thread=peak, bare={})
+    for k in STACKS:
+        update_ms, sample_ms = bare_update_ms(cfg, k)
+        rate = k * flops / (update_ms / 1e3) / 1e9
+        results["bare"][k] = {"update_ms": update_ms, "sample_ms": sample_ms, "gflops": rate}
+        print(f"  K = {k:2d}: update {update_ms:6.2f} ms ({update_ms / k:5.2f} per learner) = {rate:5.1f} GFLOP/s "
+              f"= {100 * rate / peak:4.1f}% of the matrix-product rate; sampling the K batches {sample_ms:5.2f} ms")
+    row8 = next(r for r in results["rows"] if r["learners"] == 8 and r["train_frequency"] == 4
+                and r["agent"] == "primitive")
+    per_vector_step_ms = 1e3 * 8 * cfg.num_envs / row8["steps_s"]
+    bare8 = results["bare"][8]
+    updates_ms = 2 * (bare8["update_ms"] + bare8["sample_ms"])  # 8 envs / train_frequency 4 = 2 per vector step
+    results["vector_step_ms_k8"] = {"total": per_vector_step_ms, "updates_and_sampling": updates_ms}
+    print(f"\nwhere a vector step of K = 8 goes (train_frequency 4): {per_vector_step_ms:.2f} ms in all, of which "
+          f"2 updates {2 * bare8['update_ms']:.2f} ms + sampling {2 * bare8['sample_ms']:.2f} ms; acting, the env "
+          f"and bookkeeping {per_vector_step_ms - updates_ms:.2f} ms")
+
     print("\none greedy decision, 1 env (the planner forced to be the choice for ours-*):")
     results["decision_us"] = {}
     for agent in ("primitive", "ours-p1", "ours-p3"):

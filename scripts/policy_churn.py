@@ -32,14 +32,15 @@ def main() -> None:
     cfg = GreedyAgent.from_checkpoint(args.run_dir).cfg
     cfg = dataclasses.replace(cfg, episodes=cfg.episodes * 10)  # room to go on
     with tempfile.TemporaryDirectory() as scratch:
-        trainer = Trainer(cfg, scratch, progress=False)
-        checkpoint.restore(trainer, Path(args.run_dir) / "checkpoint")
-        probe = trainer.replay.sample(args.probe, np.random.default_rng(0))["obs"]
+        trainer = Trainer([cfg], [scratch], progress=False)
+        model, arrays, _ = checkpoint.read_state(checkpoint.state_dir_of(Path(args.run_dir)))
+        trainer.load_state_arrays(0, model, arrays)
+        probe = trainer.learners[0].replay.sample(args.probe, np.random.default_rng(0))["obs"][None]
         names = list(ACTION_NAMES) + list(cfg.planners)
         print("updates   " + "  ".join(f"{n:>12s}" for n in names))
         for _ in range(args.rounds + 1):
             with torch.no_grad():
-                greedy = trainer.q_net(probe).argmax(dim=1).numpy()
+                greedy = trainer.online(probe).argmax(dim=2)[0].numpy()
             shares = np.bincount(greedy, minlength=len(names)) / len(greedy)
             print(f"{trainer.updates:8d}  " + "  ".join(f"{100 * s:11.1f}%" for s in shares))
             for _ in range(args.every):

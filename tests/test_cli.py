@@ -62,3 +62,45 @@ def test_evaluate_planners_side_by_side(tmp_path, capsys):
     assert (tmp_path / "planners.md").read_text().startswith("| metric | p1 | p2 |")
     assert main(["evaluate", "--policy", "p1,p7", "--episodes", "5"]) == 2
     assert "unknown policy 'p7'" in capsys.readouterr().err
+
+
+# ---- train --seeds ---------------------------------------------------------------------------
+def test_seed_lists_parse_ranges_and_lists():
+    from advdrive.cli import parse_seeds
+
+    assert parse_seeds("0-4") == [0, 1, 2, 3, 4]
+    assert parse_seeds("0,3,7") == [0, 3, 7]
+    assert parse_seeds("0-2,5") == [0, 1, 2, 5]
+    assert parse_seeds("7") == [7]
+
+
+@pytest.mark.parametrize("text, message", [("", "non-negative integers"), ("4-0", "reversed; write 0-4"),
+                                           ("0,1,1", r"\[1\] appear more than once"),
+                                           ("0-3,2", r"\[2\] appear more than once"), ("a-b", "like 0-4"),
+                                           ("-1", "like 0-4")])
+def test_bad_seed_lists_are_refused_before_any_work(tmp_path, capsys, text, message):
+    with pytest.raises(SystemExit) as stop:
+        main(["train", "--agent", "primitive", "--seeds", text, "--out", str(tmp_path / "run")])
+    assert stop.value.code == 2
+    assert "--seeds" in capsys.readouterr().err and not (tmp_path / "run").exists()
+    from advdrive.cli import parse_seeds
+
+    with pytest.raises(Exception, match=message):
+        parse_seeds(text)
+
+
+def test_train_seeds_writes_a_usable_run_directory_per_seed(tmp_path, capsys):
+    out = tmp_path / "runs"
+    hp = ["--hp", "buffer_size=2000", "--hp", "learning_starts=100", "--hp", "num_envs=2", "--set", "max_steps=200"]
+    assert main(["train", "--agent", "ours-p1", "--seeds", "0,3", "--episodes", "6", "--out", str(out), *hp]) == 0
+    printed = capsys.readouterr().out
+    assert "ours-p1 seed 0: 6 episodes" in printed and "ours-p1 seed 3: 6 episodes" in printed
+    for seed in (0, 3):
+        run = out / f"seed{seed}"
+        assert json.loads((run / "config.json").read_text())["seed"] == seed
+        assert len((run / "episodes.csv").read_text().splitlines()) == 1 + 6
+        assert main(["evaluate", "--policy", "ours-p1", "--checkpoint", str(run), "--episodes", "4",
+                     "--set", "max_steps=200"]) == 0
+    assert "p1" in capsys.readouterr().out
+    with pytest.raises(SystemExit):  # --seed and --seeds are one or the other
+        main(["train", "--agent", "primitive", "--seed", "1", "--seeds", "0-1", "--out", str(out)])

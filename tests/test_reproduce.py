@@ -54,7 +54,9 @@ def test_figure2_png_and_curve_csv(tiny):
 
 def test_rerun_resumes_finished_training(tiny):
     out, table = tiny
+    checkpoints = sorted((out / "runs").rglob("*.safetensors"))
+    before = {p: p.stat().st_mtime_ns for p in checkpoints}
     again = reproduce(budget=Budget("tiny", 100, 20), out_dir=out, runs_dir=out / "runs", workers=1, scenario=SHORT,
                       progress=False)
     assert again["methods"] == table["methods"]
-    assert again["wall_s"]["train"] < table["wall_s"]["train"]
+    assert len(checkpoints) == 2 * 3 and {p: p.stat().st_mtime_ns for p in checkpoints} == before  # nothing retrained

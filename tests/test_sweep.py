@@ -18,7 +18,7 @@ import pytest
 
 from advdrive.agents.dqn import DQNConfig, read_log, train
 from advdrive.config import ScenarioConfig
-from advdrive.experiment import Budget, train_agents
+from advdrive.experiment import Budget, train_and_test
 from advdrive.sweep import LocalBackend, make_backend, make_specs, run_group, run_sweep, write_summary
 from advdrive.sweep.cli import register
 from advdrive.sweep.runner import failed_path, result_path, run_path
@@ -246,9 +246,12 @@ def test_bootstrap_ci_hand_computed():
 
 
 # ---- reproduce uses the local backend ----------------------------------------------------------
-def test_train_agents_runs_on_the_local_pool(tmp_path):
+def test_train_and_test_runs_on_the_local_pool(tmp_path):
     budget = Budget("tiny", 20, 5)
-    runs = train_agents(["primitive", "ours-p1"], budget, [0], tmp_path, SHORT, workers=2, progress=False)
-    assert set(runs) == {("primitive", 0), ("ours-p1", 0)}
+    runs, evals = train_and_test(["primitive", "ours-p1"], ["p1"], budget, [0, 1], tmp_path, SHORT, workers=2,
+                                 progress=False)
+    assert set(runs) == {(a, s) for a in ("primitive", "ours-p1") for s in (0, 1)}
+    assert [len(evals[m]) for m in ("primitive", "ours-p1", "p1")] == [2, 2, 1]
+    assert all(len(r.per_episode["outcome"]) == 5 for rs in evals.values() for r in rs)
     train(DQNConfig(agent="primitive", seed=0, episodes=20, scenario=SHORT), tmp_path / "alone", progress=False)
     assert read_log(runs[("primitive", 0)]) == read_log(tmp_path / "alone")  # the pool trains as a plain call does

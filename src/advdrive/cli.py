@@ -175,7 +175,7 @@ def cmd_reproduce(args: argparse.Namespace) -> int:
 
     print(table1_markdown(table))
     print(f"wrote {out}/table1.md (.csv, .json), {out}/figure2.png (.csv) in "
-          f"{table['wall_s']['total'] / 60:.1f} min (training {table['wall_s']['train'] / 60:.1f} min)")
+          f"{table['wall_s']['total'] / 60:.1f} min")
     return 0
 
 

@@ -86,6 +86,14 @@ class EvaluationResult:
     def to_dict(self) -> dict[str, Any]:
         return asdict(self)
 
+    @classmethod
+    def from_dict(cls, d: dict[str, Any]) -> EvaluationResult:
+        """The inverse of :meth:`to_dict` (results that come back from a worker as plain data)."""
+        d = dict(d)
+        d["rates"] = {k: Rate(**v) for k, v in d["rates"].items()}
+        d["mean_speed_ci"] = tuple(d["mean_speed_ci"])
+        return cls(**d)
+
 
 def run_episodes(
     policy: Policy,

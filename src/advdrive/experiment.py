@@ -30,6 +30,7 @@ PAPER_TABLE1: dict[str, tuple[float, float, float]] = {
     "human": (16.0, 79.2, 48.0), "p1": (14.2, 69.4, 55.2), "p2": (11.6, 69.6, 54.1), "p3": (9.9, 71.7, 58.0),
 }
 METHOD_ORDER = ("ours-p1", "ours-p3", "primitive", "human", "p1", "p2", "p3")
+PLANNER_METHODS = ("p1", "p2", "p3")
 TEST_SEED = 10_000  # test env seeds 10,000 + i; training envs use 1,000,000 + ... (agents.dqn)
 
 
@@ -51,54 +52,72 @@ def run_dir_of(runs_dir: Path, budget: Budget, agent: str, seed: int) -> Path:
     return Path(runs_dir) / budget.name / f"{agent}-seed{seed}"
 
 
-def train_agents(agents: list[str], budget: Budget, seeds: list[int], runs_dir: Path, scenario: ScenarioConfig,
-                 workers: int, progress: bool = True,
-                 group_size: int = DEFAULT_GROUP_SIZE) -> dict[tuple[str, int], Path]:
-    """Train every (agent, seed): the seeds of an agent stacked in one process (at most ``group_size``
-    at a time, :mod:`advdrive.agents.groups`), ``workers`` processes at a time (each on one core) on the
-    sweep's local backend; resumes finished work. A failed group does not stop the others; the first
-    failure is raised once they have finished."""
+def train_and_test(agents: list[str], planners: list[str], budget: Budget, seeds: list[int], runs_dir: Path,
+                   scenario: ScenarioConfig, workers: int, progress: bool = True,
+                   group_size: int = DEFAULT_GROUP_SIZE) -> tuple[dict[tuple[str, int], Path],
+                                                                  dict[str, list[EvaluationResult]]]:
+    """Train every (agent, seed) and test it, and test every planner, as jobs of the sweep's local
+    backend, ``workers`` processes at a time (one core each). The seeds of an agent train stacked in
+    one job, at most ``group_size`` at a time (:mod:`advdrive.agents.groups`), and that job tests them
+    too; training resumes finished work. A failed job does not stop the others; the first failure is
+    raised once they have finished. Returns the run directories and one test result per seed."""
     from .sweep.backends import JobFailure, LocalBackend, TrainingProgress
 
     keys = [(a, s) for a in agents for s in seeds]
-    jobs = {k: run_dir_of(runs_dir, budget, *k) for k in keys}
+    run_dirs = {k: run_dir_of(runs_dir, budget, *k) for k in keys}
     cfgs = {k: DQNConfig(agent=k[0], seed=k[1], episodes=budget.train_episodes, scenario=scenario) for k in keys}
     groups = seed_groups([a for a, _ in keys], group_size)
-    check_concurrent_memory(cfgs[keys[0]], groups, workers)
-    args = [([cfgs[keys[i]].to_dict() for i in g], [str(jobs[keys[i]]) for i in g]) for g in groups]
+    if groups:
+        check_concurrent_memory(cfgs[keys[0]], groups, workers)
+    groups.sort(key=len, reverse=True)  # the longest jobs first: the pool then waits least at the end
+    tasks = [{"agent": keys[g[0]][0], "cfgs": [cfgs[keys[i]].to_dict() for i in g],
+              "run_dirs": [str(run_dirs[keys[i]]) for i in g]} for g in groups]
+    tasks += [{"planner": p} for p in planners]
+    common = {"episodes": budget.test_episodes, "scenario": scenario.to_dict()}
     bar = TrainingProgress(budget.train_episodes * len(keys), enabled=progress,
-                           desc=f"training {len(keys)} runs in {len(groups)} group(s)")
+                           desc=f"training {len(keys)} runs in {len(groups)} job(s)")
     failures: list[JobFailure] = []
-    backend = LocalBackend(workers)
-    for _, outcome in backend.run(train_group, args, on_progress=bar):
+    tested: dict[int, list[dict]] = {}
+    for index, outcome in LocalBackend(workers).run(_train_and_test_job, [({**t, **common},) for t in tasks],
+                                                    on_progress=bar):
         if isinstance(outcome, JobFailure):
             failures.append(outcome)
+        else:
+            tested[index] = outcome
     bar.close()
     if failures:
         first = failures[0]
         if first.exception is not None:
             raise first.exception from RuntimeError(f"in the worker:\n{first.traceback}")
-        raise RuntimeError(f"training failed: {first.error}\n{first.traceback}")
-    return jobs
+        raise RuntimeError(f"training or testing failed: {first.error}\n{first.traceback}")
+    evals: dict[tuple[str, int], EvaluationResult] = {}
+    for index, task in enumerate(tasks):
+        names = [(task["agent"], c["seed"]) for c in task["cfgs"]] if "agent" in task else [(task["planner"], 0)]
+        evals.update({name: EvaluationResult.from_dict(r) for name, r in zip(names, tested[index], strict=True)})
+    by_method: dict[str, list[EvaluationResult]] = {}
+    for (method, _), result in sorted(evals.items(), key=lambda kv: kv[0][1]):
+        by_method.setdefault(method, []).append(result)
+    return run_dirs, {m: by_method[m] for m in [*agents, *planners]}
 
 
-def evaluate_methods(methods: list[str], run_dirs: dict[tuple[str, int], Path], episodes: int,
-                     scenario: ScenarioConfig, progress: bool = True) -> dict[str, list[EvaluationResult]]:
-    """Greedy test episodes of each method on the same held-out seeds (one result per seed for agents)."""
+def _train_and_test_job(task: dict[str, Any], report=None) -> list[dict[str, Any]]:
+    """A backend job: train a seed group and test each of its runs, or test one planner. Every
+    method meets the same test episodes (env seeds from TEST_SEED)."""
     from .agents.policy import GreedyAgent
     from .planners import make_planner
 
-    out: dict[str, list[EvaluationResult]] = {}
-    for method in methods:
-        if method in AGENTS:
-            dirs = [d for (a, _), d in sorted(run_dirs.items()) if a == method]
-            policies = [GreedyAgent.from_checkpoint(d, expect_agent=method) for d in dirs]
-        else:
-            planner = make_planner(method, scenario)
-            policies = [lambda obs, infos, rng, p=planner: p.batch(obs, infos)]
-        out[method] = [run_episodes(p, episodes, seed=TEST_SEED, num_envs=min(64, episodes), config=scenario,
-                                    policy_name=method, progress=progress) for p in policies]
-    return out
+    scenario = ScenarioConfig.from_dict(task["scenario"])
+    if "planner" in task:
+        planner = make_planner(task["planner"], scenario)
+        policies = [lambda obs, infos, rng: planner.batch(obs, infos)]
+        method = task["planner"]
+    else:
+        train_group(task["cfgs"], task["run_dirs"], report)
+        policies = [GreedyAgent.from_checkpoint(d, expect_agent=task["agent"]) for d in task["run_dirs"]]
+        method = task["agent"]
+    episodes = task["episodes"]
+    return [run_episodes(p, episodes, seed=TEST_SEED, num_envs=min(64, episodes), config=scenario,
+                         policy_name=method, progress=False).to_dict() for p in policies]
 
 
 # ---- Table 1 -----------------------------------------------------------------------------
@@ -133,9 +152,10 @@ def table1_markdown(table: dict[str, Any]) -> str:
     def cell(x: dict) -> str:
         return f"{x['rate']:.1f} [{x['low']:.1f}, {x['high']:.1f}]"
 
-    lines = [f"Table 1 ({table['budget']} budget: {table['train_episodes']:,} training episodes per agent, "
+    lines = [f"Table 1 ({table['budget']} budget: {table.get('seeds', 1)} training seed(s) per agent, "
+             f"{table['train_episodes']:,} training episodes each, "
              f"{table['test_episodes']:,} test episodes per method and seed, test seeds from {table['test_seed']}). "
-             "Ours: value [95% interval]; paper in parentheses.", "",
+             "Ours: value [95% interval] over all test episodes of all seeds; paper in parentheses.", "",
              "| method | collision % | success % | avg. speed km/h | safety breaking % | timeout % "
              "| test episodes | chosen actions |",
              "|---|---|---|---|---|---|---:|---|"]
@@ -234,14 +254,14 @@ def reproduce(*, full: bool = False, seeds: list[int] | None = None, out_dir: st
     seeds = seeds or [0]
     scenario = scenario or ScenarioConfig()
     out_dir = Path(out_dir)
-    n_groups = len(seed_groups([a for a in AGENTS for _ in seeds], group_size))
-    workers = workers or min(n_groups, os.cpu_count() or 1)
-    run_dirs = train_agents(list(AGENTS), budget, seeds, Path(runs_dir), scenario, workers, progress, group_size)
-    trained = time.monotonic()
-    evals = evaluate_methods(list(AGENTS) + ["p1", "p2", "p3"], run_dirs, budget.test_episodes, scenario, progress)
+    n_jobs = len(seed_groups([a for a in AGENTS for _ in seeds], group_size)) + len(PLANNER_METHODS)
+    workers = workers or min(n_jobs, os.cpu_count() or 1)
+    run_dirs, evals = train_and_test(list(AGENTS), list(PLANNER_METHODS), budget, seeds, Path(runs_dir), scenario,
+                                     workers, progress, group_size)
     human = _human_row(human_records)
     table = table1(evals, human, budget)
-    table["wall_s"] = {"train": trained - started, "evaluate": time.monotonic() - trained}
+    table["seeds"] = len(seeds)
+    table["wall_s"] = {"train_and_test": time.monotonic() - started}
     curves = learning_curves(run_dirs)
     out_dir.mkdir(parents=True, exist_ok=True)
     write_text_atomic(out_dir / "table1.md", table1_markdown(table))
