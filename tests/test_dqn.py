@@ -212,3 +212,53 @@ def test_replay_samples_only_real_consecutive_transitions(n_envs, capacity, step
     np.testing.assert_array_equal(batch["rewards"].numpy(), t)
     assert all(valid_flags[(ti, ei)] for ti, ei in zip(t, e, strict=False))
     assert t.min() >= steps - (buf.rows - 1), "sampled a transition older than the capacity"
+
+
+# ---- learner options (off in the paper's preset) ---------------------------------------------
+def test_n_step_returns_stop_at_the_end_of_an_episode_and_at_the_newest_transition():
+    buf = ReplayBuffer(100, 1, obs_size=1)
+    buf.start(np.zeros((1, 1), np.float32))
+    # one env: rewards 1, 2, 3 (episode ends after the 3rd), the autoreset row, then 10, 20 (newest)
+    for t, (r, done, valid) in enumerate([(1, 0, 1), (2, 0, 1), (3, 1, 1), (0, 0, 0), (10, 0, 1), (20, 0, 1)]):
+        buf.add(np.zeros(1), np.array([r], np.float32), np.array([bool(done)]), np.array([bool(valid)]),
+                np.full((1, 1), t + 1, np.float32))
+    rows, envs = np.array([0, 1, 4, 5]), np.zeros(4, dtype=np.int64)
+    total, ended, last, discount = buf.n_step(rows, envs, 3, 0.5)
+    np.testing.assert_allclose(total, [1 + 0.5 * 2 + 0.25 * 3, 2 + 0.5 * 3, 10 + 0.5 * 20, 20])
+    np.testing.assert_array_equal(ended, [True, True, False, False])
+    np.testing.assert_array_equal(last, [3, 3, 6, 6])  # bootstrap rows: the terminal obs, or the newest obs
+    np.testing.assert_allclose(discount, [0.125, 0.25, 0.25, 0.5])
+    one = buf.n_step(rows, envs, 1, 0.5)  # n = 1 is the plain transition
+    np.testing.assert_allclose(one[0], buf.rewards[rows, 0])
+    np.testing.assert_array_equal(one[2], rows + 1)
+
+
+def test_double_dqn_values_the_online_choice_with_the_target_network():
+    online, target = q_network(1, 2, hidden_sizes=()), q_network(1, 2, hidden_sizes=())
+    with torch.no_grad():
+        for net, bias in ((online, [0.0, 1.0]), (target, [5.0, 3.0])):
+            net[0].weight.fill_(0.0)
+            net[0].bias.copy_(torch.tensor(bias))
+    batch = {"rewards": torch.zeros(1, 1), "dones": torch.zeros(1, 1), "next_obs": torch.zeros(1, 1, 1)}
+    assert td_targets(_stack(target), batch, 1.0).item() == 5.0  # max over the target's own values
+    assert td_targets(_stack(target), batch, 1.0, online=_stack(online)).item() == 3.0  # online picks action 1
+
+
+def test_dueling_network_round_trips_through_a_checkpoint_and_centres_advantages(tmp_path):
+    cfg = DQNConfig(agent="ours-p1", dueling=True, episodes=4, num_envs=2, buffer_size=500, learning_starts=50)
+    train(cfg, tmp_path, progress=False)
+    net, loaded = load_model(tmp_path)
+    assert loaded.dueling and net[-2].out_features == cfg.n_actions + 1
+    x = torch.rand(3, cfg.obs_size)
+    raw = net[:-1](x)
+    torch.testing.assert_close(net(x), raw[:, -1:] + raw[:, :-1] - raw[:, :-1].mean(dim=1, keepdim=True))
+    torch.testing.assert_close(StackedQ.from_networks([net])(x[None])[0], net(x))
+
+
+def test_polyak_targets_move_a_fraction_tau_toward_the_online_network():
+    a, b = q_network(3, 2, (4,)), q_network(3, 2, (4,))
+    online, target = _stack(a), _stack(b)
+    before = {k: v.clone() for k, v in target.state_dict(0).items()}
+    target.blend_from(online, 0.25)
+    for name, value in target.state_dict(0).items():
+        torch.testing.assert_close(value, before[name] + 0.25 * (online.state_dict(0)[name] - before[name]))

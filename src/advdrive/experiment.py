@@ -136,7 +136,18 @@ def pooled(results: list[EvaluationResult]) -> dict[str, Any]:
     shares = [r.chosen_actions for r in results if r.chosen_actions]
     if shares:
         row["chosen_actions"] = {k: float(np.mean([s[k] for s in shares])) for k in shares[0]}
+    row["over_seeds"] = over_seeds(results)
     return row
+
+
+def over_seeds(results: list[EvaluationResult]) -> dict[str, dict[str, Any]]:
+    """Each metric per seed, with its mean and IQM over seeds and their bootstrap intervals (as the
+    sweep reports them: the spread between training runs, which pooling episodes hides)."""
+    from .sweep.stats import describe
+
+    out = {o: describe([100 * r.rates[o].rate for r in results]) for o in OUTCOMES}
+    out["speed"] = describe([r.mean_speed_kmh for r in results])
+    return out
 
 
 def table1(evals: dict[str, list[EvaluationResult]], human: dict[str, Any] | None, budget: Budget) -> dict[str, Any]:
@@ -170,6 +181,17 @@ def table1_markdown(table: dict[str, Any]) -> str:
         lines.append(f"| {method} | {cell(row['collision'])} ({paper['collision']}) "
                      f"| {cell(row['success'])} ({paper['success']}) | {cell(row['speed'])} ({paper['speed']}) "
                      f"| {cell(row['safety'])} | {cell(row['timeout'])} | {row['episodes']:,} | {shares} |")
+    seeded = {m: r for m, r in table["methods"].items() if r.get("seeds", 1) > 1}
+    if seeded:
+        lines += ["", "Over training seeds: mean [95% bootstrap interval over seeds] (IQM); one value per seed, "
+                  "each from its own test episodes.", "",
+                  "| method | seeds | collision % | success % | safety breaking % | avg. speed km/h |",
+                  "|---|---:|---|---|---|---|"]
+        for method, row in seeded.items():
+            stats = row["over_seeds"]
+            cells = " | ".join(f"{stats[k]['mean']:.1f} [{stats[k]['mean_low']:.1f}, {stats[k]['mean_high']:.1f}] "
+                               f"({stats[k]['iqm']:.1f})" for k in ("collision", "success", "safety", "speed"))
+            lines.append(f"| {method} | {row['seeds']} | {cells} |")
     return "\n".join(lines) + "\n"
 
 

@@ -109,6 +109,10 @@ class VectorSingleStepOptions(VectorWrapper):
         self._obs, self._infos = obs, infos
         return obs, rewards, terminated, truncated, infos
 
+    def remember(self, obs: np.ndarray, infos: dict) -> None:
+        """What the agent saw last, for the planners' next suggestion (a wrapper outside that changed it)."""
+        self._obs, self._infos = obs, infos
+
     def set_state(self, state: dict[str, np.ndarray]):
         """The env's ``set_state``, remembering the restored state for the planners."""
         self._obs, self._infos = self.env.set_state(state)

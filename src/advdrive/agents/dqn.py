@@ -35,6 +35,7 @@ from tqdm.auto import tqdm
 
 from .. import ENV_ID
 from ..config import ScenarioConfig
+from ..decisions import VectorDecisionInterval
 from ..options import VectorSingleStepOptions
 from ..planners import make_planner
 from ..sim.layout import ACTION_NAMES, N_ACTIONS, OUTCOME_NAMES
@@ -70,6 +71,12 @@ class DQNConfig:
     num_envs: int = 8  # envs stepped together to collect experience (per learner)
     torch_threads: int = 1  # a 500-128-128-128 MLP on batches of 32 is fastest on one thread
     checkpoint_minutes: float = 5.0
+    # learner options (issue 11), all off in the paper's preset; sources in docs/agents.md
+    double_dqn: bool = False  # van Hasselt et al. 2016: the online net picks a', the target net values it
+    dueling: bool = False  # Wang et al. 2016: Q = V + A - mean(A)
+    target_polyak: float = 0.0  # tau of target <- tau * online + (1 - tau) * target per update; 0: hard copies
+    n_step: int = 1  # Sutton 1988, Hessel et al. 2018: n-step returns from the replay buffer
+    decision_interval: int = 1  # simulator steps per decision (action repeat; an option asks its planner each step)
     scenario: ScenarioConfig = field(default_factory=ScenarioConfig)
 
     def __post_init__(self):
@@ -92,6 +99,9 @@ class DQNConfig:
             "num_envs": (1 <= self.num_envs <= 1000, "in [1, 1000]"),
             "torch_threads": (self.torch_threads >= 1, ">= 1"),
             "checkpoint_minutes": (self.checkpoint_minutes > 0.0, "> 0"),
+            "target_polyak": (0.0 <= self.target_polyak <= 1.0, "in [0, 1]"),
+            "n_step": (1 <= self.n_step <= 100, "in [1, 100]"),
+            "decision_interval": (1 <= self.decision_interval <= 100, "in [1, 100]"),
         }
         for name, (ok, allowed) in checks.items():
             if not ok:
@@ -131,14 +141,29 @@ class DQNConfig:
 
 
 # ---- the network and the exploration schedule --------------------------------------------
-def q_network(n_inputs: int, n_actions: int, hidden_sizes=(128, 128, 128)) -> nn.Sequential:
+class DuelingCombine(nn.Module):
+    """The dueling head's last step: the final layer's outputs are A advantages and one value."""
+
+    def forward(self, x: torch.Tensor) -> torch.Tensor:
+        return dueling_q(x)
+
+
+def dueling_q(x: torch.Tensor) -> torch.Tensor:
+    advantages, value = x[..., :-1], x[..., -1:]
+    return value + advantages - advantages.mean(dim=-1, keepdim=True)
+
+
+def q_network(n_inputs: int, n_actions: int, hidden_sizes=(128, 128, 128), dueling: bool = False) -> nn.Sequential:
     """The paper's MLP: the flattened grid in, tanh hidden layers, one Q-value per action out.
-    One learner's network, as evaluation and the model file hold it."""
+    One learner's network, as evaluation and the model file hold it. ``dueling``: the last layer
+    has one more output, the state's value, and Q = V + A - mean(A) (its two heads share the trunk)."""
     layers: list[nn.Module] = []
     for width in hidden_sizes:
         layers += [nn.Linear(n_inputs, width), nn.Tanh()]
         n_inputs = width
-    layers.append(nn.Linear(n_inputs, n_actions))
+    layers.append(nn.Linear(n_inputs, n_actions + int(dueling)))
+    if dueling:
+        layers.append(DuelingCombine())
     return nn.Sequential(*layers)
 
 
@@ -146,16 +171,17 @@ class StackedQ:
     """K copies of :func:`q_network`, weights ``(K, in, out)`` and biases ``(K, 1, out)`` per layer,
     evaluated for all learners at once with ``torch.baddbmm``; learner k only ever touches slice k."""
 
-    def __init__(self, weights: list[torch.Tensor], biases: list[torch.Tensor]):
+    def __init__(self, weights: list[torch.Tensor], biases: list[torch.Tensor], dueling: bool = False):
         self.weights = [w.detach().clone().requires_grad_(True) for w in weights]
         self.biases = [b.detach().clone().requires_grad_(True) for b in biases]
+        self.dueling = dueling
 
     @classmethod
     def from_networks(cls, nets: Sequence[nn.Sequential]) -> StackedQ:
         linears = [[m for m in net if isinstance(m, nn.Linear)] for net in nets]
         weights = [torch.stack([layers[i].weight.detach().T for layers in linears]) for i in range(len(linears[0]))]
         biases = [torch.stack([layers[i].bias.detach()[None] for layers in linears]) for i in range(len(linears[0]))]
-        return cls(weights, biases)
+        return cls(weights, biases, dueling=isinstance(nets[0][-1], DuelingCombine))
 
     @property
     def parameters(self) -> list[torch.Tensor]:
@@ -168,7 +194,7 @@ class StackedQ:
             x = torch.baddbmm(b, x, w)
             if i < last:
                 x = torch.tanh(x)
-        return x
+        return dueling_q(x) if self.dueling else x
 
     def state_dict(self, k: int) -> dict[str, torch.Tensor]:
         """Learner k's weights in :func:`q_network`'s layout (``"0.weight"`` is (out, in))."""
@@ -191,7 +217,12 @@ class StackedQ:
 
     def keep(self, rows: list[int]) -> StackedQ:
         """The learners ``rows`` only, as a new stack."""
-        return StackedQ([w[rows] for w in self.weights], [b[rows] for b in self.biases])
+        return StackedQ([w[rows] for w in self.weights], [b[rows] for b in self.biases], self.dueling)
+
+    def blend_from(self, other: StackedQ, tau: float) -> None:
+        """Polyak averaging: self <- tau * other + (1 - tau) * self."""
+        with torch.no_grad():
+            torch._foreach_lerp_(self.parameters, other.parameters, tau)
 
 
 def fresh_networks(cfgs: Sequence[DQNConfig]) -> list[nn.Sequential]:
@@ -199,7 +230,7 @@ def fresh_networks(cfgs: Sequence[DQNConfig]) -> list[nn.Sequential]:
     nets = []
     for cfg in cfgs:
         torch.manual_seed(cfg.seed)
-        nets.append(q_network(cfg.obs_size, cfg.n_actions, cfg.hidden_sizes))
+        nets.append(q_network(cfg.obs_size, cfg.n_actions, cfg.hidden_sizes, cfg.dueling))
     return nets
 
 
@@ -267,6 +298,26 @@ class ReplayBuffer:
             todo = todo[~self.valid[r, e]]
         return rows, envs
 
+    def n_step(self, rows: np.ndarray, envs: np.ndarray, n: int, gamma: float):
+        """Returns of up to ``n`` steps from transitions (rows, envs): (discounted reward sum, ended,
+        row of the observation to bootstrap from, its discount gamma^k). A return stops early at the
+        end of an episode (no bootstrap) or where the buffer has no next transition yet."""
+        total = np.zeros(len(rows))
+        discount = np.ones(len(rows))
+        ended = np.zeros(len(rows), dtype=bool)
+        alive = np.ones(len(rows), dtype=bool)
+        cur = rows.copy()
+        for i in range(n):
+            total += np.where(alive, discount * self.rewards[cur, envs], 0.0)
+            done = self.dones[cur, envs]
+            ended |= alive & done
+            discount = np.where(alive, discount * gamma, discount)
+            cur = np.where(alive, (cur + 1) % self.rows, cur)
+            alive &= ~done
+            if i < n - 1:
+                alive &= self.valid[cur, envs]
+        return total, ended, cur, discount
+
     def sample(self, batch_size: int, rng: np.random.Generator) -> dict[str, torch.Tensor]:
         rows, envs = self.sample_indices(batch_size, rng)
         nxt = (rows + 1) % self.rows
@@ -289,8 +340,11 @@ class ReplayBuffer:
 
 
 def sample_stacked(replays: Sequence[ReplayBuffer], rngs: Sequence[np.random.Generator],
-                   batch_size: int) -> dict[str, torch.Tensor]:
-    """One batch per learner, each from its own buffer with its own generator, as (K, B, ...) tensors."""
+                   batch_size: int, n_step: int = 1, gamma: float = 0.99) -> dict[str, torch.Tensor]:
+    """One batch per learner, each from its own buffer with its own generator, as (K, B, ...) tensors.
+    With ``n_step`` > 1 the rewards are n-step returns and ``discounts`` holds each one's gamma^k."""
+    if n_step > 1:
+        return _sample_n_step(replays, rngs, batch_size, n_step, gamma)
     k, obs_size = len(replays), replays[0].obs.shape[2]
     obs = np.empty((k, batch_size, obs_size), dtype=np.float32)
     next_obs = np.empty_like(obs)
@@ -305,23 +359,49 @@ def sample_stacked(replays: Sequence[ReplayBuffer], rngs: Sequence[np.random.Gen
             "dones": torch.from_numpy(dones), "next_obs": torch.from_numpy(next_obs)}
 
 
+def _sample_n_step(replays, rngs, batch_size, n_step, gamma) -> dict[str, torch.Tensor]:
+    k, obs_size = len(replays), replays[0].obs.shape[2]
+    out = {"obs": np.empty((k, batch_size, obs_size), dtype=np.float32),
+           "next_obs": np.empty((k, batch_size, obs_size), dtype=np.float32),
+           "actions": np.empty((k, batch_size), dtype=np.int64), "rewards": np.empty((k, batch_size), np.float32),
+           "dones": np.empty((k, batch_size), np.float32), "discounts": np.empty((k, batch_size), np.float32)}
+    for i, (replay, rng) in enumerate(zip(replays, rngs, strict=True)):
+        rows, envs = replay.sample_indices(batch_size, rng)
+        total, ended, last, discount = replay.n_step(rows, envs, n_step, gamma)
+        out["obs"][i], out["next_obs"][i] = replay.obs[rows, envs], replay.obs[last, envs]
+        out["actions"][i], out["rewards"][i], out["dones"][i] = replay.actions[rows, envs], total, ended
+        out["discounts"][i] = discount
+    return {name: torch.from_numpy(v) for name, v in out.items()}
+
+
 # ---- the update --------------------------------------------------------------------------
-def td_targets(target: StackedQ, batch: dict[str, torch.Tensor], gamma: float) -> torch.Tensor:
-    """r + gamma * max_a' Q_target(s', a'), with no bootstrap past the end of an episode; (K, B)."""
+def td_targets(target: StackedQ, batch: dict[str, torch.Tensor], gamma: float,
+               online: StackedQ | None = None) -> torch.Tensor:
+    """r + gamma * max_a' Q_target(s', a'), with no bootstrap past the end of an episode; (K, B).
+    With ``online`` (Double DQN) a' is the online network's choice, valued by the target network;
+    a batch with ``discounts`` (n-step returns) bootstraps with those instead of gamma."""
     with torch.no_grad():
-        next_q = target(batch["next_obs"]).max(dim=2).values
-    return batch["rewards"] + gamma * (1.0 - batch["dones"]) * next_q
+        next_q_all = target(batch["next_obs"])
+        if online is None:
+            next_q = next_q_all.max(dim=2).values
+        else:
+            chosen = online(batch["next_obs"]).argmax(dim=2, keepdim=True)
+            next_q = next_q_all.gather(2, chosen).squeeze(2)
+    discount = batch.get("discounts", gamma)
+    return batch["rewards"] + discount * (1.0 - batch["dones"]) * next_q
 
 
 def dqn_update(online: StackedQ, target: StackedQ, optimizer: torch.optim.Optimizer,
-               batch: dict[str, torch.Tensor], gamma: float, max_grad_norm: float) -> torch.Tensor:
+               batch: dict[str, torch.Tensor], gamma: float, max_grad_norm: float,
+               double: bool = False) -> torch.Tensor:
     """One gradient step of every learner on the Huber loss between Q(s, a) and its TD target.
 
     The loss summed over learners has, for learner k, exactly the gradient of its own mean loss;
     the gradient norm is clipped per learner (as ``clip_grad_norm_`` does for one network) and
     Adam is elementwise, so no number crosses from one learner to another. Returns (K,) losses."""
     q_taken = online(batch["obs"]).gather(2, batch["actions"].unsqueeze(2)).squeeze(2)
-    losses = F.smooth_l1_loss(q_taken, td_targets(target, batch, gamma), reduction="none").mean(dim=1)
+    y = td_targets(target, batch, gamma, online if double else None)
+    losses = F.smooth_l1_loss(q_taken, y, reduction="none").mean(dim=1)
     optimizer.zero_grad(set_to_none=True)
     losses.sum().backward()
     grads = [p.grad for p in online.parameters]
@@ -343,6 +423,8 @@ def make_env(cfg: DQNConfig, num_envs: int | None = None):
                        config=cfg.scenario, vehicle_list=bool(cfg.planners), parallel=False)  # one core per process
     if cfg.planners:
         env = VectorSingleStepOptions(env, [make_planner(name, cfg.scenario) for name in cfg.planners])
+    if cfg.decision_interval > 1:
+        env = VectorDecisionInterval(env, cfg.decision_interval)
     return env
 
 
@@ -501,11 +583,14 @@ class Trainer:
             self.pending_updates += n / cfg.train_frequency
             while self.pending_updates >= 1.0:
                 batch = sample_stacked([lr.replay for lr in self.learners], [lr.rng for lr in self.learners],
-                                       cfg.batch_size)
-                dqn_update(self.online, self.target, self.optimizer, batch, cfg.gamma, cfg.max_grad_norm)
+                                       cfg.batch_size, cfg.n_step, cfg.gamma)
+                dqn_update(self.online, self.target, self.optimizer, batch, cfg.gamma, cfg.max_grad_norm,
+                           cfg.double_dqn)
+                if cfg.target_polyak > 0.0:
+                    self.target.blend_from(self.online, cfg.target_polyak)
                 self.pending_updates -= 1.0
                 self.updates += 1
-        if steps // cfg.target_update_steps > (steps - n) // cfg.target_update_steps:
+        if cfg.target_polyak == 0.0 and steps // cfg.target_update_steps > (steps - n) // cfg.target_update_steps:
             self.target.copy_from(self.online)
         if any(lr.finished for lr in self.learners):
             self._retire_finished()
@@ -804,7 +889,7 @@ def load_model(checkpoint_path: str | Path) -> tuple[nn.Sequential, DQNConfig]:
         cfg = DQNConfig.from_dict(config)
     except (ValueError, TypeError) as err:
         raise checkpoint.CheckpointError(f"{path}: config metadata is not a valid DQNConfig ({err})") from None
-    net = q_network(cfg.obs_size, cfg.n_actions, cfg.hidden_sizes)
+    net = q_network(cfg.obs_size, cfg.n_actions, cfg.hidden_sizes, cfg.dueling)
     try:
         net.load_state_dict(tensors)
     except RuntimeError as err:

@@ -140,6 +140,14 @@ class TrafficBatch:
                                  f"this batch has {target.dtype}{target.shape}")
             target[...] = value
 
+    def copy_rows(self, rows: np.ndarray) -> tuple[np.ndarray, ...]:
+        """The state of the envs ``rows`` (indices), to put back with :meth:`put_rows`."""
+        return self.vehicles[rows], self.counters[rows], self.streams[rows], self.order[rows]
+
+    def put_rows(self, rows: np.ndarray, saved: tuple[np.ndarray, ...]) -> None:
+        """Return the envs ``rows`` to a :meth:`copy_rows` snapshot: they continue from there exactly."""
+        self.vehicles[rows], self.counters[rows], self.streams[rows], self.order[rows] = saved
+
     # ---- hand-built scenes -------------------------------------------------------------
     def load_scene(self, e: int, scene: Scene) -> None:
         """Replace env e's traffic by ``scene``; slots the scene does not fill are absent."""
