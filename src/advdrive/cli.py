@@ -108,7 +108,11 @@ def cmd_train(args: argparse.Namespace) -> int:
     from .agents.dqn import seed_dirs
 
     seeds = args.seeds if args.seeds is not None else [args.seed]
-    base = {"agent": args.agent, "episodes": args.episodes, "scenario": parse_overrides(args.set), **parse_hp(args.hp)}
+    hp = parse_hp(args.hp)
+    own = {"agent": "--agent", "episodes": "--episodes", "seed": "--seed or --seeds", "scenario": "--set"}
+    for key in sorted(set(hp) & set(own)):
+        raise ValueError(f"--hp {key}=...: give it with {own[key]}, not --hp")
+    base = {"agent": args.agent, "episodes": args.episodes, "scenario": parse_overrides(args.set), **hp}
     cfgs = [DQNConfig.from_dict({**base, "seed": s}) for s in seeds]
     run_dirs = seed_dirs(args.out, seeds) if args.seeds is not None else [Path(args.out)]
     started = time.perf_counter()

@@ -128,18 +128,40 @@ def save_checkpoint(run_dir: Path, model: dict[str, torch.Tensor], arrays: dict[
     shutil.rmtree(old, ignore_errors=True)
 
 
+def _state_config(state_dir: Path) -> dict[str, Any]:
+    """The config a checkpoint was written with (its state file's header only)."""
+    _, metadata = _read(state_dir / STATE_FILE, "numpy", STATE_FORMAT, prefixes=())  # the header only
+    return _config_of(state_dir / STATE_FILE, metadata)
+
+
 def check_run_config(run_dir: Path, wanted: dict[str, Any]) -> None:
-    """A run directory belongs to one config: resuming with other settings would mix two runs."""
+    """A run directory belongs to one config: resuming with other settings would mix two runs.
+
+    The checkpoint's own config is the truth: a rerun whose settings differ from it is refused,
+    naming the fields. ``config.json`` (for people) is rewritten from it when missing or stale.
+    With no checkpoint there is nothing to mix, and ``config.json`` of a run that failed before
+    its first checkpoint is replaced."""
     path = run_dir / "config.json"
-    if path.is_file():
-        saved = json.loads(path.read_text())
+    state_dir = state_dir_of(run_dir)
+    if state_dir is not None:
+        saved = _state_config(state_dir)
         diff = sorted(k for k in set(saved) | set(wanted) if saved.get(k) != wanted.get(k))
         if diff:
             details = ", ".join(f"{k}: saved {saved.get(k)!r}, asked {wanted.get(k)!r}" for k in diff)
             raise ValueError(f"{run_dir} holds a run with other settings ({details}); "
                              "rerun with the same settings to resume, or choose another --out")
-    else:
+    try:
+        current = json.loads(path.read_text()) if path.is_file() else None
+    except (OSError, UnicodeDecodeError, json.JSONDecodeError):
+        current = None
+    if current != wanted:
         write_text_atomic(path, json.dumps(wanted, indent=2))
+
+
+def remove_partial_checkpoints(run_dir: Path) -> None:
+    """A checkpoint write killed part way leaves a ``.checkpoint-*`` directory (up to GBs): never used."""
+    for partial in run_dir.glob(".checkpoint-*"):
+        shutil.rmtree(partial, ignore_errors=True)
 
 
 # ---- the episode log ----------------------------------------------------------------------

@@ -80,12 +80,13 @@ class DQNConfig:
     scenario: ScenarioConfig = field(default_factory=ScenarioConfig)
 
     def __post_init__(self):
+        self._check_types()
         checks = {
             "agent": (self.agent in AGENTS, f"one of {sorted(AGENTS)}"),
             "episodes": (self.episodes >= 1, ">= 1"),
             "seed": (self.seed >= 0, ">= 0"),
             "learning_rate": (0.0 < self.learning_rate <= 1.0, "in (0, 1]"),
-            "buffer_size": (self.buffer_size >= self.batch_size, ">= batch_size"),
+            "buffer_size": (self.batch_size <= self.buffer_size <= 100_000_000, ">= batch_size and <= 10^8"),
             "gamma": (0.0 <= self.gamma <= 1.0, "in [0, 1]"),
             "target_update_steps": (self.target_update_steps >= 1, ">= 1"),
             "epsilon_start": (0.0 <= self.epsilon_start <= 1.0, "in [0, 1]"),
@@ -106,6 +107,27 @@ class DQNConfig:
         for name, (ok, allowed) in checks.items():
             if not ok:
                 raise ValueError(f"DQNConfig.{name} must be {allowed}, got {getattr(self, name)!r}")
+
+    def _check_types(self) -> None:
+        """Each field's value is of its declared kind (so --hp episodes=2.5 or seed=abc fails here, by name)."""
+        for f in dataclasses.fields(self):
+            value, kind = getattr(self, f.name), f.type
+            if kind == "int":
+                ok, allowed = isinstance(value, int) and not isinstance(value, bool), "an integer"
+            elif kind == "float":
+                ok = isinstance(value, (int, float)) and not isinstance(value, bool) and math.isfinite(value)
+                allowed = "a finite number"
+            elif kind == "bool":
+                ok, allowed = isinstance(value, bool), "true or false"
+            elif kind == "str":
+                ok, allowed = isinstance(value, str), "a string"
+            elif f.name == "hidden_sizes":
+                ok = isinstance(value, tuple) and all(isinstance(h, int) and not isinstance(h, bool) for h in value)
+                allowed = "a list of layer sizes, e.g. [128, 128, 128]"
+            else:
+                continue
+            if not ok:
+                raise ValueError(f"DQNConfig.{f.name} must be {allowed}, got {value!r}")
 
     @property
     def planners(self) -> tuple[str, ...]:
@@ -133,8 +155,8 @@ class DQNConfig:
             close = difflib.get_close_matches(key, known, n=3)
             hint = f"did you mean {' or '.join(close)}? " if close else ""
             raise ValueError(f"unknown DQNConfig field {key!r}; {hint}allowed: {sorted(known)}")
-        if "hidden_sizes" in d:
-            d["hidden_sizes"] = tuple(int(h) for h in d["hidden_sizes"])
+        if isinstance(d.get("hidden_sizes"), list):  # JSON has lists; anything else fails the type check
+            d["hidden_sizes"] = tuple(d["hidden_sizes"])
         if "scenario" in d:
             d["scenario"] = ScenarioConfig.coerce(d["scenario"])
         return cls(**d)
@@ -834,6 +856,7 @@ def train_seeds(cfgs: Sequence[DQNConfig], run_dirs: Sequence[str | Path], *, pr
     run_dirs = [Path(d) for d in run_dirs]
     for cfg, d in zip(cfgs, run_dirs, strict=True):
         d.mkdir(parents=True, exist_ok=True)
+        checkpoint.remove_partial_checkpoints(d)
         checkpoint.check_run_config(d, cfg.to_dict())
     check_memory(cfgs[0], len(cfgs))
     state_dirs = [checkpoint.state_dir_of(d) for d in run_dirs]
@@ -889,14 +912,29 @@ def load_model(checkpoint_path: str | Path) -> tuple[nn.Sequential, DQNConfig]:
         cfg = DQNConfig.from_dict(config)
     except (ValueError, TypeError) as err:
         raise checkpoint.CheckpointError(f"{path}: config metadata is not a valid DQNConfig ({err})") from None
+    expected = network_shapes(cfg)  # checked before anything is built: a config may claim a huge network
+    found = {k: tuple(v.shape) for k, v in tensors.items()}
+    if found != expected:
+        wrong = sorted(k for k in set(found) | set(expected) if found.get(k) != expected.get(k))[:4]
+        details = ", ".join(f"{k}: file {found.get(k)}, config {expected.get(k)}" for k in wrong)
+        raise checkpoint.CheckpointError(f"{path}: weights do not fit the network its config describes ({details})")
+    bad = [k for k, v in tensors.items() if not torch.isfinite(v).all()]
+    if bad:
+        raise checkpoint.CheckpointError(f"{path}: non-finite weights (NaN or inf) in {', '.join(sorted(bad))}: "
+                                         "the run diverged; retrain or use an earlier checkpoint")
     net = q_network(cfg.obs_size, cfg.n_actions, cfg.hidden_sizes, cfg.dueling)
-    try:
-        net.load_state_dict(tensors)
-    except RuntimeError as err:
-        raise checkpoint.CheckpointError(f"{path}: weights do not fit the network its config describes: {err}") \
-            from None
+    net.load_state_dict(tensors)
     net.eval()
     return net, cfg
+
+
+def network_shapes(cfg: DQNConfig) -> dict[str, tuple[int, ...]]:
+    """The tensor shapes of :func:`q_network` for ``cfg``, computed without building it."""
+    sizes = [cfg.obs_size, *cfg.hidden_sizes, cfg.n_actions + int(cfg.dueling)]
+    shapes = {}
+    for i, (a, b) in enumerate(zip(sizes, sizes[1:], strict=False)):
+        shapes[f"{2 * i}.weight"], shapes[f"{2 * i}.bias"] = (b, a), (b,)
+    return shapes
 
 
 def seed_dirs(out: str | Path, seeds: Sequence[int]) -> list[Path]:

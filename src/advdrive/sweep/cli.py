@@ -42,6 +42,9 @@ def register(subparsers) -> None:
     sw.add_argument("--group-size", type=_positive_int, default=DEFAULT_GROUP_SIZE,
                     help="learning jobs that differ only by seed train stacked in one process, this many at most "
                     f"(default {DEFAULT_GROUP_SIZE}, from benchmarks/train_throughput.py)")
+    sw.add_argument("--split", choices=["test", "validation"], default="test",
+                    help="held-out env seeds to test on: test (final tables), or validation (for choosing settings: "
+                    "seeds 2,000,000 + 1000 s + i)")
     sw.add_argument("--no-progress", action="store_true", help="no progress bar")
     sw.set_defaults(func=cmd_sweep)
 
@@ -59,7 +62,7 @@ def cmd_sweep(args: argparse.Namespace) -> int:
     # every spec is validated before a backend starts
     specs = make_specs(_names(args.methods), list(range(args.seeds)), _probs(args.adversary_prob),
                        train_episodes=args.episodes, test_episodes=args.test_episodes, scenario=scenario,
-                       dqn=parse_hp(args.hp), curve_block=args.curve_block)
+                       dqn=parse_hp(args.hp), curve_block=args.curve_block, split=args.split)
     out = Path(args.out)
     finished = finished_jobs(out.resolve(), specs)  # refuses results of other settings before Ray starts
     backend = make_backend(ray=args.ray, address=args.address, workers=args.workers)

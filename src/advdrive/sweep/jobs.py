@@ -22,6 +22,8 @@ from ..experiment import METHOD_ORDER, TEST_SEED
 from ..planners import PLANNERS
 
 TEST_SEED_STRIDE = 1_000  # job seed s tests on env seeds TEST_SEED + 1000 s + i, i < 64
+VALIDATION_SEED = 2_000_000  # --split validation: env seeds 2,000,000 + 1000 s + i (past all training seeds)
+SPLITS = ("test", "validation")
 MAX_SEED = 989  # seed 990 would test on 1,000,000+, where training env seeds start (agents.dqn)
 FIXED_DQN_FIELDS = ("agent", "seed", "episodes", "scenario")  # set by the job, not by --hp
 
@@ -49,6 +51,7 @@ class JobSpec:
     scenario: dict[str, Any] = field(default_factory=dict)
     dqn: dict[str, Any] = field(default_factory=dict)
     curve_block: int = 50  # training episodes per point of the learning curve
+    split: str = "test"  # which held-out env seeds the job is tested on: "test", or "validation" for tuning
 
     @property
     def id(self) -> str:
@@ -61,7 +64,8 @@ class JobSpec:
 
     @property
     def test_seed(self) -> int:
-        return TEST_SEED + TEST_SEED_STRIDE * self.seed
+        base = VALIDATION_SEED if self.split == "validation" else TEST_SEED
+        return base + TEST_SEED_STRIDE * self.seed
 
     def scenario_config(self) -> ScenarioConfig:
         return ScenarioConfig.from_dict({**self.scenario, "adversary_lane_change_prob": self.adversary_prob})
@@ -71,8 +75,12 @@ class JobSpec:
                                     "episodes": self.train_episodes, "scenario": self.scenario_config()})
 
     def to_dict(self) -> dict[str, Any]:
-        """JSON-normal (tuples become lists), so a spec read back from a result file compares equal."""
-        return json.loads(json.dumps(asdict(self)))
+        """JSON-normal (tuples become lists), so a spec read back from a result file compares equal.
+        The default split is left out, so results written before splits existed stay valid."""
+        d = json.loads(json.dumps(asdict(self)))
+        if d["split"] == "test":
+            del d["split"]
+        return d
 
     @classmethod
     def from_dict(cls, d: dict[str, Any]) -> JobSpec:
@@ -81,7 +89,7 @@ class JobSpec:
 
 def make_specs(methods: list[str], seeds: list[int], adversary_probs: list[float], *, train_episodes: int,
                test_episodes: int, scenario: ScenarioConfig | None = None, dqn: dict[str, Any] | None = None,
-               curve_block: int = 50) -> list[JobSpec]:
+               curve_block: int = 50, split: str = "test") -> list[JobSpec]:
     """Every (method, seed, probability), validated before anything runs; learners first (the long
     jobs start early, so the pool does not wait on one at the end)."""
     allowed = methods_allowed()
@@ -93,6 +101,8 @@ def make_specs(methods: list[str], seeds: list[int], adversary_probs: list[float
         raise ValueError(f"seeds must be in 0..{MAX_SEED} (test seeds stay apart from training's), got {seeds}")
     if not adversary_probs or any(not 0.0 <= p <= 1.0 for p in adversary_probs):
         raise ValueError(f"adversary probabilities must be in [0, 1], got {adversary_probs}")
+    if split not in SPLITS:
+        raise ValueError(f"split must be one of {SPLITS}, got {split!r}")
     if test_episodes < 1 or train_episodes < 1:
         raise ValueError(f"episodes must be >= 1, got train {train_episodes}, test {test_episodes}")
     dqn = dict(dqn or {})
@@ -106,9 +116,9 @@ def make_specs(methods: list[str], seeds: list[int], adversary_probs: list[float
             for seed in sorted(set(seeds)):
                 if learns(method):
                     specs.append(JobSpec(method, seed, float(prob), test_episodes, train_episodes, base, dqn,
-                                         curve_block))
+                                         curve_block, split))
                 else:
-                    specs.append(JobSpec(method, seed, float(prob), test_episodes, 0, base, {}, 0))
+                    specs.append(JobSpec(method, seed, float(prob), test_episodes, 0, base, {}, 0, split))
     for spec in specs:  # a bad --hp or --set fails here, not in a worker
         if spec.learns:
             spec.dqn_config()

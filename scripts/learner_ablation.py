@@ -1,0 +1,107 @@
+"""The learner ablation (issue 11): each learner option on against the paper's preset, ours-p1 and
+primitive, at p = 0 and p = 0.01, several training seeds, tested on the **validation** seeds.
+
+Each arm is a sweep (``advdrive.sweep``) in ``RUNS/<arm>/``: rerunning resumes, finished jobs are
+skipped, the seeds of a job train stacked in one process. The summary (mean over seeds with 95%
+bootstrap intervals, as the sweep reports them, and decisions per episode) goes to
+``OUT/summary.md`` and ``OUT/summary.json``, rewritten after every arm, so a stopped session keeps
+what finished.
+
+    .venv/bin/python scripts/learner_ablation.py [--arms baseline,double,...] [--episodes 3000]
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import time
+from pathlib import Path
+
+from advdrive.files import write_text_atomic
+from advdrive.sweep import LocalBackend, make_specs, run_sweep
+from advdrive.sweep.runner import read_result
+from advdrive.sweep.stats import describe
+
+# arm -> DQNConfig overrides; "baseline" is the paper's preset
+ARMS: dict[str, dict] = {
+    "baseline": {},
+    "double": {"double_dqn": True},
+    "dueling": {"dueling": True},
+    "polyak": {"target_polyak": 0.005},
+    "n_step3": {"n_step": 3},
+    "interval4": {"decision_interval": 4},
+    "batch128": {"batch_size": 128},
+    "train_freq1": {"train_frequency": 1},
+}
+METRICS = ("collision", "success", "safety", "timeout")
+
+
+def summarise(runs: Path, arms: list[str], specs_of: dict) -> dict:
+    rows = []
+    for arm in arms:
+        by_cell: dict = {}
+        for spec in specs_of[arm]:
+            result = read_result(runs / arm, spec)
+            if result is not None:
+                by_cell.setdefault((spec.method, spec.adversary_prob), []).append(result)
+        interval = ARMS[arm].get("decision_interval", 1)
+        for (method, prob), results in sorted(by_cell.items()):
+            ev = [r["evaluation"] for r in results]
+            row = {"arm": arm, "hp": ARMS[arm], "method": method, "adversary_prob": prob, "seeds": len(ev)}
+            for metric in METRICS:
+                row[metric] = describe([100 * e["rates"][metric]["rate"] for e in ev])
+            row["decisions_per_episode"] = describe([e["mean_length_steps"] / interval for e in ev])
+            rows.append(row)
+    return {"split": "validation", "rows": rows}
+
+
+def markdown(summary: dict, episodes: int, test_episodes: int) -> str:
+    lines = [f"# Learner ablation (validation seeds; {episodes:,} training episodes, {test_episodes} validation "
+             "episodes per seed)", "",
+             "Mean over training seeds [95% bootstrap interval over seeds]. Made by `scripts/learner_ablation.py`; "
+             "read in docs/learning.md.", "",
+             "| arm | method | p | seeds | collision % | success % | safety breaking % | decisions / episode |",
+             "|---|---|---:|---:|---|---|---|---:|"]
+    for r in summary["rows"]:
+        def cell(d):
+            return f"{d['mean']:.1f} [{d['mean_low']:.1f}, {d['mean_high']:.1f}]"
+        lines.append(f"| {r['arm']} | {r['method']} | {r['adversary_prob']:g} | {r['seeds']} | {cell(r['collision'])} "
+                     f"| {cell(r['success'])} | {cell(r['safety'])} | {r['decisions_per_episode']['mean']:.0f} |")
+    return "\n".join(lines) + "\n"
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__)
+    parser.add_argument("--arms", default=",".join(ARMS))
+    parser.add_argument("--methods", default="ours-p1,primitive")
+    parser.add_argument("--probs", default="0,0.01")
+    parser.add_argument("--seeds", type=int, default=3)
+    parser.add_argument("--episodes", type=int, default=3000)
+    parser.add_argument("--test-episodes", type=int, default=500)
+    parser.add_argument("--workers", type=int, default=2)
+    parser.add_argument("--runs", default="runs/learner")
+    parser.add_argument("--out", default="results/learner")
+    args = parser.parse_args()
+    arms = [a for a in args.arms.split(",") if a]
+    unknown = sorted(set(arms) - set(ARMS))
+    if unknown:
+        raise SystemExit(f"unknown arm(s) {unknown}; choose from {sorted(ARMS)}")
+    runs, out = Path(args.runs), Path(args.out)
+    specs_of = {arm: make_specs(args.methods.split(","), list(range(args.seeds)),
+                                [float(p) for p in args.probs.split(",")], train_episodes=args.episodes,
+                                test_episodes=args.test_episodes, dqn=ARMS[arm], split="validation")
+                for arm in arms}
+    for i, arm in enumerate(arms):
+        started = time.monotonic()
+        report = run_sweep(specs_of[arm], runs / arm, LocalBackend(args.workers), progress=False)
+        print(f"{arm}: {len(report.ran)} ran, {len(report.skipped)} finished before, {len(report.failed)} failed "
+              f"({time.monotonic() - started:.0f} s)", flush=True)
+        for job_id, failure in report.failed.items():
+            print(f"  FAILED {job_id}: {failure.error}", flush=True)
+        summary = summarise(runs, arms[: i + 1], specs_of)
+        write_text_atomic(out / "summary.json", json.dumps(summary, indent=2))
+        write_text_atomic(out / "summary.md", markdown(summary, args.episodes, args.test_episodes))
+
+
+if __name__ == "__main__":
+    main()
