@@ -79,3 +79,64 @@ def test_hp_values_are_type_checked_before_any_work(tmp_path, capsys, hp, messag
     assert err.startswith("advdrive: error: ") and len(err.strip().splitlines()) == 1
     assert __import__("re").search(message, err), err
     assert not (tmp_path / "run").exists()
+
+
+def test_evaluate_never_writes_its_table_over_its_json(tmp_path, capsys):
+    out = tmp_path / "res.md"
+    assert main(["evaluate", "--policy", "p1", "--episodes", "3", "--out", str(out)]) == 2
+    assert "--out names the JSON results" in capsys.readouterr().err and not out.exists()
+    assert main(["evaluate", "--policy", "p1", "--episodes", "3", "--set", "max_steps=300",
+                 "--out", str(tmp_path / "res.json")]) == 0
+    assert json.loads((tmp_path / "res.json").read_text())["episodes"] == 3
+    assert (tmp_path / "res.md").read_text().startswith("|")
+
+
+def test_close_adversary_probabilities_get_their_own_job_ids():
+    from advdrive.sweep import make_specs
+
+    specs = make_specs(["p1"], [0], [0.01, 0.0100000001, 0.0], train_episodes=1, test_episodes=1)
+    assert sorted(s.id for s in specs) == ["p1/p0.01/seed0", "p1/p0.0100000001/seed0", "p1/p0/seed0"]
+
+
+@pytest.mark.parametrize("argv", [
+    ["simulate", "--episodes", "2", "--out", "{dir}"],
+    ["simulate", "--episodes", "2", "--out", "{file}/sim.json"],
+    ["evaluate", "--policy", "p1", "--episodes", "2", "--out", "{dir}"],
+    ["sweep", "--methods", "p1", "--seeds", "1", "--episodes", "2", "--test-episodes", "2", "--out", "{file}"],
+    ["reproduce", "--out", "{file}"],
+    ["train", "--agent", "primitive", "--episodes", "2", "--out", "{file}"],
+    ["record", "--policy", "no-action", "--episodes", "1", "--out", "{dir}"],
+])
+def test_an_output_that_cannot_be_written_is_refused_before_the_work(tmp_path, capsys, argv):
+    folder, blocker = tmp_path / "taken", tmp_path / "a-file"
+    folder.mkdir()
+    blocker.write_text("not a folder")
+    argv = [a.format(dir=folder, file=blocker) for a in argv]
+    assert main(argv) == 2
+    err = capsys.readouterr().err
+    assert err.startswith("advdrive: error: --out ") and len(err.strip().splitlines()) == 1, err
+    assert blocker.read_text() == "not a folder" and not any(folder.iterdir())
+    assert not list(tmp_path.rglob("*.tmp"))
+
+
+def test_a_failed_atomic_write_leaves_no_temporary_file(tmp_path):
+    from advdrive.files import write_text_atomic
+
+    (tmp_path / "result.json").mkdir()  # a folder in the way: the final rename fails
+    with pytest.raises(OSError):
+        write_text_atomic(tmp_path / "result.json", "{}")
+    assert [p.name for p in tmp_path.iterdir()] == ["result.json"]
+
+
+def test_a_sweep_records_a_job_whose_result_cannot_be_written_as_failed_and_goes_on(tmp_path):
+    from advdrive.config import ScenarioConfig
+    from advdrive.sweep import LocalBackend, make_specs, run_sweep
+    from advdrive.sweep.runner import result_path
+
+    specs = make_specs(["p1", "p2"], [0], [0.02], train_episodes=1, test_episodes=2,
+                       scenario=ScenarioConfig(max_steps=200))
+    result_path(tmp_path, specs[0]).mkdir(parents=True)  # a folder where p1's result goes
+    report = run_sweep(specs, tmp_path, LocalBackend(1), progress=False)
+    assert report.ran == ["p2/p0.02/seed0"] and list(report.failed) == ["p1/p0.02/seed0"]
+    assert "cannot write" in report.failed["p1/p0.02/seed0"].error
+    assert not list(tmp_path.rglob("*.tmp"))

@@ -10,7 +10,7 @@ import time
 from pathlib import Path
 
 from .config import ScenarioConfig
-from .files import write_text_atomic
+from .files import check_writable, write_text_atomic
 
 
 def parse_overrides(pairs: list[str]) -> ScenarioConfig:
@@ -44,6 +44,8 @@ def cmd_simulate(args: argparse.Namespace) -> int:
     from .evaluation import SCRIPTED_POLICIES, format_table, run_episodes
 
     config = parse_overrides(args.set)
+    if args.out:
+        check_writable(args.out)
     started = time.perf_counter()
     result = run_episodes(SCRIPTED_POLICIES[args.policy], args.episodes, seed=args.seed,
                           num_envs=args.num_envs, config=config, policy_name=args.policy)
@@ -87,6 +89,12 @@ def cmd_evaluate(args: argparse.Namespace) -> int:
     from .evaluation import format_table, run_episodes
 
     config = parse_overrides(args.set)
+    if args.out and Path(args.out).suffix == ".md":
+        raise ValueError(f"--out {args.out}: --out names the JSON results and the Markdown table goes beside it "
+                         f"with .md, so this one file would be written twice; give --out a .json name")
+    if args.out:
+        check_writable(args.out)
+        check_writable(Path(args.out).with_suffix(".md"))
     names = [n.strip() for n in args.policy.split(",") if n.strip()]
     if args.checkpoint and len(names) != 1:
         raise ValueError("--checkpoint goes with exactly one --policy (the agent it holds)")
@@ -114,6 +122,7 @@ def cmd_train(args: argparse.Namespace) -> int:
         raise ValueError(f"--hp {key}=...: give it with {own[key]}, not --hp")
     base = {"agent": args.agent, "episodes": args.episodes, "scenario": parse_overrides(args.set), **hp}
     cfgs = [DQNConfig.from_dict({**base, "seed": s}) for s in seeds]
+    check_writable(args.out, directory=True)
     run_dirs = seed_dirs(args.out, seeds) if args.seeds is not None else [Path(args.out)]
     started = time.perf_counter()
     try:
@@ -172,6 +181,8 @@ def cmd_reproduce(args: argparse.Namespace) -> int:
     from .experiment import reproduce
 
     out = args.out or ("results/full" if args.full else "results")
+    check_writable(out, directory=True)
+    check_writable(args.runs, directory=True, option="--runs")
     table = reproduce(full=args.full, seeds=list(range(args.seeds)), out_dir=out, runs_dir=args.runs,
                       workers=args.workers, human_records=args.human, scenario=parse_overrides(args.set),
                       group_size=args.group_size)

@@ -12,10 +12,36 @@ def write_text_atomic(path: str | Path, text: str) -> None:
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
     fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
-    with os.fdopen(fd, "w", newline="") as f:
-        f.write(text)
-    os.chmod(tmp, 0o644)  # mkstemp makes 0600 files; results are for sharing
-    os.replace(tmp, path)
+    try:
+        with os.fdopen(fd, "w", newline="") as f:
+            f.write(text)
+        os.chmod(tmp, 0o644)  # mkstemp makes 0600 files; results are for sharing
+        os.replace(tmp, path)
+    except BaseException:
+        Path(tmp).unlink(missing_ok=True)  # a failed write leaves nothing behind
+        raise
+
+
+def check_writable(path: str | Path, *, directory: bool = False, option: str = "--out") -> None:
+    """Before any work: ``path`` can be written, as a file (or, with ``directory``, as a folder to
+    write into). Names what is wrong: a folder where a file goes, a file in the way of a folder, a
+    folder that cannot be written."""
+    path = Path(path)
+    if path.exists() and path.is_dir() != directory:
+        kind = "a folder" if path.is_dir() else "a file"
+        raise ValueError(f"{option} {path}: {kind} is already there, where a {'folder' if directory else 'file'} "
+                         "would be written")
+    existing = path if directory and path.is_dir() else path.parent
+    while not existing.exists():
+        existing = existing.parent
+    if not existing.is_dir():
+        raise ValueError(f"{option} {path}: {existing} is a file, not a folder")
+    try:
+        fd, probe = tempfile.mkstemp(dir=existing, prefix=".advdrive-write-check-")
+    except OSError as err:
+        raise ValueError(f"{option} {path}: cannot write in {existing} ({err.strerror})") from None
+    os.close(fd)
+    os.unlink(probe)
 
 
 def save_figure_atomic(fig, path: str | Path, dpi: float = 120) -> None:
@@ -25,6 +51,11 @@ def save_figure_atomic(fig, path: str | Path, dpi: float = 120) -> None:
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
     tmp = path.with_name(f".{path.name}.tmp{path.suffix}")
-    fig.savefig(tmp, dpi=dpi)
-    plt.close(fig)
-    os.replace(tmp, path)
+    try:
+        fig.savefig(tmp, dpi=dpi)
+        os.replace(tmp, path)
+    except BaseException:
+        tmp.unlink(missing_ok=True)
+        raise
+    finally:
+        plt.close(fig)

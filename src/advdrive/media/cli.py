@@ -62,6 +62,9 @@ def load_agent(checkpoint: str, pairs: list[str], expect_agent: str | None = Non
 
 # ---- commands ---------------------------------------------------------------------------------------
 def cmd_record(args: argparse.Namespace) -> int:
+    from ..files import check_writable
+
+    check_writable(args.out)
     from .record import describe, record
 
     policy, config = load_policy(args.policy, args.checkpoint, args.set)

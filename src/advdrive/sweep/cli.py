@@ -8,6 +8,7 @@ from pathlib import Path
 
 from ..agents.groups import DEFAULT_GROUP_SIZE
 from ..cli import _positive_int
+from ..files import check_writable
 
 DEFAULT_METHODS = "ours-p1,primitive,p1,p2,p3"
 DEFAULT_PROBS = "0,0.005,0.01,0.02"
@@ -64,6 +65,7 @@ def cmd_sweep(args: argparse.Namespace) -> int:
                        train_episodes=args.episodes, test_episodes=args.test_episodes, scenario=scenario,
                        dqn=parse_hp(args.hp), curve_block=args.curve_block, split=args.split)
     out = Path(args.out)
+    check_writable(out, directory=True)
     finished = finished_jobs(out.resolve(), specs)  # refuses results of other settings before Ray starts
     backend = make_backend(ray=args.ray, address=args.address, workers=args.workers)
     try:

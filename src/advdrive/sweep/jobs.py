@@ -55,8 +55,11 @@ class JobSpec:
 
     @property
     def id(self) -> str:
-        """Stable and path-safe: ``ours-p1/p0.01/seed0``."""
-        return f"{self.method}/p{self.adversary_prob:g}/seed{self.seed}"
+        """Stable and path-safe: ``ours-p1/p0.01/seed0``. ``%g`` where it names the probability exactly
+        (the ids of every sweep so far), else its shortest exact form: two probabilities, two ids."""
+        p = self.adversary_prob
+        text = f"{p:g}" if float(f"{p:g}") == p else repr(p)
+        return f"{self.method}/p{text}/seed{self.seed}"
 
     @property
     def learns(self) -> bool:

@@ -51,9 +51,10 @@ class SweepReport:
 def read_result(out: Path, spec: JobSpec) -> dict[str, Any] | None:
     """The job's result, or None when it has none (a file that does not parse counts as none)."""
     try:
-        return json.loads(result_path(out, spec).read_text())
-    except (FileNotFoundError, json.JSONDecodeError):
+        result = json.loads(result_path(out, spec).read_text())
+    except (OSError, UnicodeDecodeError, json.JSONDecodeError):
         return None
+    return result if isinstance(result, dict) else None
 
 
 def finished_jobs(out: Path, specs: Sequence[JobSpec]) -> set[str]:
@@ -98,14 +99,19 @@ def run_sweep(specs: Sequence[JobSpec], out_dir: str | Path, backend: Backend, *
     for index, outcome in backend.run(job, args, on_progress=training):
         for i, spec in enumerate(todo[j] for j in groups[index]):
             if isinstance(outcome, JobFailure):
-                write_text_atomic(failed_path(out, spec), json.dumps(
-                    {"id": spec.id, "spec": spec.to_dict(), "error": outcome.error, "traceback": outcome.traceback},
-                    indent=2))
+                _write_failure(out, spec, outcome)
                 report.failed[spec.id] = outcome
                 if progress:  # now, not only at the end of a long sweep
                     bar.write(f"failed: {spec.id}: {outcome.error}", file=sys.stderr)
             else:
-                write_text_atomic(result_path(out, spec), json.dumps(outcome[i]))
+                try:
+                    write_text_atomic(result_path(out, spec), json.dumps(outcome[i]))
+                except OSError as err:  # the result could not be stored: a failure of this job, not of the sweep
+                    failure = JobFailure(f"{type(err).__name__}: cannot write {result_path(out, spec)}: {err}", "")
+                    report.failed[spec.id] = failure
+                    _write_failure(out, spec, failure)
+                    bar.update(1)
+                    continue
                 failed_path(out, spec).unlink(missing_ok=True)
                 report.ran.append(spec.id)
             bar.update(1)
@@ -113,3 +119,11 @@ def run_sweep(specs: Sequence[JobSpec], out_dir: str | Path, backend: Backend, *
     training.close()
     bar.close()
     return report
+
+
+def _write_failure(out: Path, spec: JobSpec, failure: JobFailure) -> None:
+    try:
+        write_text_atomic(failed_path(out, spec), json.dumps(
+            {"id": spec.id, "spec": spec.to_dict(), "error": failure.error, "traceback": failure.traceback}, indent=2))
+    except OSError:
+        pass  # the report still carries it, and the summary lists the job as missing
