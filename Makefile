@@ -6,10 +6,11 @@ STAMP := $(VENV)/.installed
 
 .PHONY: run test bench lint clean
 
-$(STAMP): pyproject.toml
+# constraints.txt pins torch to the CPU build that lies on this project's machines (PyPI's default is CUDA).
+$(STAMP): pyproject.toml constraints.txt
 	$(PYTHON) -m venv $(VENV)
 	$(BIN)/python -m pip install -q --upgrade pip
-	$(BIN)/python -m pip install -q -e '.[test]'
+	$(BIN)/python -m pip install -q -e '.[test]' -c constraints.txt
 	touch $(STAMP)
 
 run: $(STAMP)
@@ -23,10 +24,10 @@ lint: $(STAMP)
 
 # Peers (highway-env, EnvPool) get their own venv: highway-env's pygame-ce shadows pygame.
 BENCH_VENV := .venv-bench
-$(BENCH_VENV)/.installed: pyproject.toml
+$(BENCH_VENV)/.installed: pyproject.toml constraints.txt
 	$(PYTHON) -m venv $(BENCH_VENV)
 	$(BENCH_VENV)/bin/python -m pip install -q --upgrade pip
-	$(BENCH_VENV)/bin/python -m pip install -q -e '.[bench]'
+	$(BENCH_VENV)/bin/python -m pip install -q -e '.[bench]' -c constraints.txt
 	touch $@
 
 bench: $(BENCH_VENV)/.installed
