@@ -140,3 +140,51 @@ def test_a_sweep_records_a_job_whose_result_cannot_be_written_as_failed_and_goes
     assert report.ran == ["p2/p0.02/seed0"] and list(report.failed) == ["p1/p0.02/seed0"]
     assert "cannot write" in report.failed["p1/p0.02/seed0"].error
     assert not list(tmp_path.rglob("*.tmp"))
+
+
+def test_the_first_compile_of_the_kernels_is_announced_once(monkeypatch, capsys):
+    from advdrive.config import ScenarioConfig
+    from advdrive.sim import batch
+
+    monkeypatch.setattr(batch, "kernels_cached", lambda: False)
+    monkeypatch.setattr(batch, "_COMPILE_NOTICE_SHOWN", False)
+    batch.TrafficBatch(ScenarioConfig(), 2, parallel=False, vehicle_list=False)
+    batch.TrafficBatch(ScenarioConfig(), 2, parallel=False, vehicle_list=False)
+    err = capsys.readouterr().err
+    assert err.count("compiling the simulator's numba kernels") == 1 and "about 40 s" in err
+
+
+def test_more_vehicles_than_the_window_holds_is_a_clear_error():
+    from advdrive.config import ScenarioConfig
+
+    with pytest.raises(ValueError, match=r"n_others must be <= 36 .* got 60: raise window_half_m to at least 90"):
+        ScenarioConfig(n_others=60, window_half_m=55)
+    assert ScenarioConfig(n_others=60, n_adversaries=7, window_half_m=90).n_others == 60
+
+
+def test_human_report_skips_and_counts_a_line_with_a_bad_byte_and_absurd_speeds(tmp_path):
+    from advdrive.human.records import read_records
+    from advdrive.human.report import check_record
+
+    path = tmp_path / "sessions.jsonl"
+    path.write_bytes(b'{"tester": "a"}\n{"tester": "\xff"}\n[1, 2]\n')
+    records, bad = read_records(path)
+    assert records == [{"tester": "a"}] and bad == 2
+    good = {"tester": "a", "outcome": "success", "trial": 0, "episode": 0, "length": 10, "seed": 0}
+    for speed in (float("nan"), 1e9, -3.0):
+        assert check_record({**good, "mean_speed_kmh": speed}) == "speed out of range"
+    with pytest.raises(ValueError, match="is a folder, not a sessions.jsonl file"):
+        read_records(tmp_path)
+
+
+def test_a_wheel_mapping_with_a_nan_rest_or_a_list_is_refused_naming_the_file(tmp_path):
+    from advdrive.human.devices import load_wheel_config
+
+    path = tmp_path / "wheel.json"
+    axis = {"kind": "axis", "index": 0, "rest": float("nan"), "full": 1.0}
+    path.write_text(json.dumps({"accelerate": axis, "brake": axis, "right": axis}))
+    with pytest.raises(ValueError, match=r"wheel.json: .*rest and full must be finite"):
+        load_wheel_config(path)
+    path.write_text("[1, 2]")
+    with pytest.raises(ValueError, match=r"wheel.json: a wheel mapping is a JSON object"):
+        load_wheel_config(path)

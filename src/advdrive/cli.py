@@ -202,7 +202,7 @@ def build_parser() -> argparse.ArgumentParser:
     sim = sub.add_parser("simulate", help="run episodes with a scripted policy and print outcome rates and speed")
     sim.add_argument("--policy", choices=sorted(SCRIPTED_POLICIES), default="random")
     sim.add_argument("--episodes", type=_positive_int, default=500)
-    sim.add_argument("--seed", type=int, default=0)
+    sim.add_argument("--seed", type=_non_negative_int, default=0)
     sim.add_argument("--num-envs", type=_positive_int, default=64, help="envs stepped together (batched)")
     sim.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
                      help="override a ScenarioConfig field, e.g. --set adversary_lane_change_prob=0")
@@ -215,7 +215,8 @@ def build_parser() -> argparse.ArgumentParser:
     ev.add_argument("--policy", required=True,
                     help=f"one or more, comma-separated, of {', '.join(sorted(SCRIPTED_POLICIES) + sorted(PLANNERS))}")
     ev.add_argument("--episodes", type=_positive_int, default=1000)
-    ev.add_argument("--seed", type=int, default=10_000, help="first env seed (test seeds, apart from training's)")
+    ev.add_argument("--seed", type=_non_negative_int, default=10_000,
+                    help="first env seed (test seeds, apart from training's)")
     ev.add_argument("--num-envs", type=_positive_int, default=64)
     ev.add_argument("--set", action="append", default=[], metavar="KEY=VALUE", help="override a ScenarioConfig field")
     ev.add_argument("--out", help="write the results (rates, intervals, config, seeds, per-episode) as JSON")

@@ -112,6 +112,15 @@ class ScenarioConfig:
                      f"must be <= lane_width_m ({self.lane_width_m}), got {getattr(self, name)}")
         _require(self.grid_behind_m < self.window_half_m and self.grid_ahead_m < self.window_half_m,
                  "window_half_m", f"must exceed grid_behind_m and grid_ahead_m, got {self.window_half_m}")
+        # Random placement at reset fills about 3/4 of a lane at best (Renyi's parking constant), less
+        # around the ego's start clearance; beyond half of the lanes' room vehicles start outside the window.
+        slot_m = self.car_length_m + self.spawn_gap_m
+        room = int(self.n_lanes * 2 * self.window_half_m / slot_m / 2)
+        _require(self.n_others <= room, "n_others",
+                 f"must be <= {room} for a window of 2 x {self.window_half_m:g} m over {self.n_lanes} lanes (half "
+                 f"of the room for cars {self.car_length_m:g} m long with {self.spawn_gap_m:g} m gaps), or some "
+                 f"vehicles start outside the window; got {self.n_others}: raise window_half_m to at least "
+                 f"{math.ceil(self.n_others * slot_m / self.n_lanes)} or lower n_others")
 
     # ---- construction -------------------------------------------------------------------
     @classmethod

@@ -6,6 +6,7 @@ import argparse
 import json
 from pathlib import Path
 
+from ..files import check_writable, write_text_atomic
 from .records import DEFAULT_RECORDS, PROTOCOL
 
 
@@ -78,11 +79,11 @@ def cmd_human_report(args: argparse.Namespace) -> int:
 
     if not Path(args.records).exists():
         raise ValueError(f"no records at {args.records}: record sessions with `advdrive play --tester NAME`")
+    if args.out:
+        check_writable(args.out)
     report = human_report(args.records)
     print(format_report(report), end="")
     if args.out:
-        out = Path(args.out)
-        out.parent.mkdir(parents=True, exist_ok=True)
-        out.write_text(json.dumps(report, indent=2) + "\n")
-        print(f"wrote {out}")
+        write_text_atomic(args.out, json.dumps(report, indent=2) + "\n")
+        print(f"wrote {args.out}")
     return 0

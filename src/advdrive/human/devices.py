@@ -10,6 +10,7 @@ headless. Each device reduces its state to three controls (accelerate, brake, ri
 from __future__ import annotations
 
 import json
+import math
 import os
 from collections.abc import Iterable
 from dataclasses import dataclass
@@ -18,6 +19,7 @@ from typing import Any, Protocol
 
 import pygame
 
+from ..files import write_text_atomic
 from ..sim.layout import ACCELERATE, DECELERATE, NO_ACTION, SWITCH_RIGHT
 
 CONTROLS = ("accelerate", "brake", "right")
@@ -108,6 +110,9 @@ class Binding:
     def __post_init__(self) -> None:
         if self.kind not in BINDING_KINDS:
             raise ValueError(f"binding kind must be one of {BINDING_KINDS}, got {self.kind!r}")
+        if not (math.isfinite(self.rest) and math.isfinite(self.full)):
+            raise ValueError(f"axis {self.index}: rest and full must be finite numbers, got {self.rest} and "
+                             f"{self.full}; calibrate again")
         if self.kind == "axis" and abs(self.full - self.rest) < 1e-3:
             raise ValueError(f"axis {self.index}: rest and full are the same ({self.rest}); calibrate again")
 
@@ -131,7 +136,7 @@ class Binding:
             return cls(kind=d["kind"], index=int(d["index"]), rest=float(d.get("rest", 0.0)),
                        full=float(d.get("full", 1.0)), hat_value=tuple(d.get("value", (0, 0))),
                        device=d.get("device"))
-        except (KeyError, TypeError) as e:
+        except (KeyError, TypeError, AttributeError) as e:
             raise ValueError(f"bad binding {d!r}: needs kind and index ({e})") from None
 
 
@@ -148,6 +153,8 @@ class WheelConfig:
 
     @classmethod
     def from_dict(cls, d: dict[str, Any]) -> WheelConfig:
+        if not isinstance(d, dict):
+            raise ValueError(f"a wheel mapping is a JSON object with {', '.join(CONTROLS)}, got {type(d).__name__}")
         bindings = {}
         for control in CONTROLS:
             raw = d.get(control)
@@ -176,17 +183,16 @@ def load_wheel_config(path: str | Path) -> WheelConfig:
                          "(or pass --wheel-config FILE)")
     try:
         data = json.loads(path.read_text())
-    except json.JSONDecodeError as e:
+    except (UnicodeDecodeError, json.JSONDecodeError) as e:
         raise ValueError(f"wheel mapping {path} is not valid JSON: {e}") from None
-    return WheelConfig.from_dict(data)
+    try:
+        return WheelConfig.from_dict(data)
+    except ValueError as e:
+        raise ValueError(f"wheel mapping {path}: {e}") from None
 
 
 def save_wheel_config(config: WheelConfig, path: str | Path) -> None:
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_suffix(path.suffix + ".tmp")
-    tmp.write_text(json.dumps(config.to_dict(), indent=2) + "\n")
-    os.replace(tmp, path)  # never a half-written mapping
+    write_text_atomic(path, json.dumps(config.to_dict(), indent=2) + "\n")  # never a half-written mapping
 
 
 class JoystickState:

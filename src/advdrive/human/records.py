@@ -88,13 +88,15 @@ def read_records(path: str | Path) -> tuple[list[dict[str, Any]], int]:
     path = Path(path)
     if not path.exists():
         return [], 0
+    if not path.is_file():
+        raise ValueError(f"{path} is a folder, not a sessions.jsonl file of recorded episodes")
     records, bad = [], 0
-    for line in path.read_text().splitlines():
-        if not line.strip():
+    for raw in path.read_bytes().splitlines():
+        if not raw.strip():
             continue
         try:
-            rec = json.loads(line)
-        except json.JSONDecodeError:
+            rec = json.loads(raw.decode("utf-8"))  # a bad byte spoils its line only
+        except (UnicodeDecodeError, json.JSONDecodeError):
             bad += 1
             continue
         if isinstance(rec, dict):

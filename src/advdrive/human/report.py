@@ -65,12 +65,15 @@ def check_record(rec: dict[str, Any], protocol: Protocol = PROTOCOL) -> str | No
             return "malformed"
         if not all(isinstance(rec[k], int) and not isinstance(rec[k], bool) for k in ("trial", "episode", "length")):
             return "malformed"
-        if not isinstance(rec["mean_speed_kmh"], (int, float)) or rec["length"] < 1:
+        speed = rec["mean_speed_kmh"]
+        if not isinstance(speed, (int, float)) or isinstance(speed, bool) or rec["length"] < 1:
             return "malformed"
+        if not 0.0 <= speed <= 300.0:  # NaN fails both: no car of this task drives outside 0..300 km/h
+            return "speed out of range"
         protocol.check(rec["trial"], rec["episode"])
         if rec["seed"] != protocol.seed(rec["trial"], rec["episode"]):
             return "seed is not the protocol's"
-    except KeyError:
+    except (KeyError, TypeError, AttributeError):
         return "malformed"
     except ValueError:
         return "trial or episode out of the protocol"

@@ -33,6 +33,7 @@ import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
 from ..config import ScenarioConfig  # noqa: E402
+from ..files import write_text_atomic  # noqa: E402
 from ..sim import Scene  # noqa: E402
 from .rollout import Painter, Policy, Trace, run_traces  # noqa: E402
 
@@ -295,5 +296,5 @@ def write_strips(search: Search, config: ScenarioConfig, action_names: list[str]
     out_dir.mkdir(parents=True, exist_ok=True)
     summary = {"episodes": search.episodes, "successes": search.successes, "counts": search.counts,
                "moments": [m.to_dict() for kept in search.kept.values() for m, _ in kept]}
-    (out_dir / "moments.json").write_text(json.dumps(summary, indent=2, default=int))
+    write_text_atomic(out_dir / "moments.json", json.dumps(summary, indent=2, default=int))
     return written

@@ -7,7 +7,9 @@ env, hence the same trajectories for the same seeds.
 
 from __future__ import annotations
 
+import sys
 from functools import cached_property
+from pathlib import Path
 
 import numpy as np
 
@@ -70,11 +72,33 @@ _FIRST_TERMINAL, _LAST_TERMINAL = min(_TERMINAL_CODES), max(_TERMINAL_CODES)
 assert _TERMINAL_CODES == list(range(_FIRST_TERMINAL, _LAST_TERMINAL + 1)), "terminal codes must be contiguous"
 
 
+_COMPILE_NOTICE_SHOWN = False
+
+
+def kernels_cached() -> bool:
+    """Whether numba has the simulator's compiled kernels on disk (else the first step compiles them)."""
+    try:
+        return all(Path(k._cache._cache_file._index_path).exists()
+                   for k in (kernels.step_serial, kernels.step_parallel, kernels.reset_masked, kernels.observe_all))
+    except AttributeError:  # numba's internals moved: nothing to say
+        return True
+
+
+def _say_when_compiling() -> None:
+    """The first run after an install compiles for about 40 s: say so once, rather than sit silent."""
+    global _COMPILE_NOTICE_SHOWN
+    if not _COMPILE_NOTICE_SHOWN and not kernels_cached():
+        print("advdrive: compiling the simulator's numba kernels (once after an install, about 40 s; "
+              "cached for later runs)", file=sys.stderr, flush=True)
+    _COMPILE_NOTICE_SHOWN = True
+
+
 class TrafficBatch:
     """State and kernels of ``n_envs`` adversary lane-change simulations."""
 
     def __init__(self, config: ScenarioConfig, n_envs: int, *, parallel: bool, vehicle_list: bool,
                  fresh_outputs: bool = True):
+        _say_when_compiling()
         if not isinstance(n_envs, (int, np.integer)) or n_envs < 1:
             raise ValueError(f"n_envs must be a positive integer, got {n_envs!r}")
         self.config = config
