@@ -3,7 +3,8 @@ import math
 
 import pytest
 
-from advdrive.cli import main, parse_overrides
+from advdrive.cli import main
+from advdrive.config import ScenarioConfig
 from advdrive.evaluation import SCRIPTED_POLICIES, Rate, run_episodes
 
 
@@ -33,7 +34,7 @@ def test_episode_quotas_do_not_favour_short_episodes():
 
 def test_no_action_policy_on_an_empty_road_times_out():
     result = run_episodes(SCRIPTED_POLICIES["no-action"], 4, seed=0, num_envs=4, progress=False,
-                          config=parse_overrides(["max_steps=300", "n_others=0", "n_adversaries=0"]))
+                          config=ScenarioConfig.from_overrides(["max_steps=300", "n_others=0", "n_adversaries=0"]))
     assert result.rates["timeout"].count == 4 and result.mean_length_steps == 300
     assert result.mean_return == pytest.approx(-10 - 299 * 0.001)
 
@@ -42,9 +43,9 @@ def test_bad_override_is_a_clear_error(capsys):
     assert main(["simulate", "--set", "nlanes=3"]) == 2
     assert "did you mean n_lanes" in capsys.readouterr().err
     with pytest.raises(ValueError, match="takes a number"):
-        parse_overrides(["n_lanes=four"])
+        ScenarioConfig.from_overrides(["n_lanes=four"])
     with pytest.raises(ValueError, match="KEY=VALUE"):
-        parse_overrides(["n_lanes"])
+        ScenarioConfig.from_overrides(["n_lanes"])
 
 
 def test_wilson_interval_against_a_hand_computed_case():
@@ -66,7 +67,7 @@ def test_evaluate_planners_side_by_side(tmp_path, capsys):
 
 # ---- train --seeds ---------------------------------------------------------------------------
 def test_seed_lists_parse_ranges_and_lists():
-    from advdrive.cli import parse_seeds
+    from advdrive.arguments import seed_list as parse_seeds
 
     assert parse_seeds("0-4") == [0, 1, 2, 3, 4]
     assert parse_seeds("0,3,7") == [0, 3, 7]
@@ -83,7 +84,7 @@ def test_bad_seed_lists_are_refused_before_any_work(tmp_path, capsys, text, mess
         main(["train", "--agent", "primitive", "--seeds", text, "--out", str(tmp_path / "run")])
     assert stop.value.code == 2
     assert "--seeds" in capsys.readouterr().err and not (tmp_path / "run").exists()
-    from advdrive.cli import parse_seeds
+    from advdrive.arguments import seed_list as parse_seeds
 
     with pytest.raises(Exception, match=message):
         parse_seeds(text)

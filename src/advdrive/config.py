@@ -124,6 +124,29 @@ class ScenarioConfig:
 
     # ---- construction -------------------------------------------------------------------
     @classmethod
+    def from_overrides(cls, pairs: list[str]) -> ScenarioConfig:
+        """``["n_lanes=5", "show_ego_in_grid=false"]`` (``--set`` options) -> a validated config."""
+        types = {f.name: f.type for f in dataclasses.fields(cls)}
+        values: dict[str, Any] = {}
+        for pair in pairs:
+            key, sep, raw = pair.partition("=")
+            if not sep:
+                raise ValueError(f"--set takes KEY=VALUE, got {pair!r}")
+            kind = types.get(key)
+            if kind is None:  # let from_dict name the closest keys
+                values[key] = raw
+            elif kind in ("bool", bool):
+                if raw.lower() not in ("true", "false", "1", "0"):
+                    raise ValueError(f"--set {key} takes true or false, got {raw!r}")
+                values[key] = raw.lower() in ("true", "1")
+            else:
+                try:
+                    values[key] = int(raw) if kind in ("int", int) else float(raw)
+                except ValueError:
+                    raise ValueError(f"--set {key} takes a number, got {raw!r}") from None
+        return cls.from_dict(values)
+
+    @classmethod
     def from_dict(cls, values: Mapping[str, Any]) -> ScenarioConfig:
         """Build from a mapping; unknown keys raise ``ValueError`` with the closest field names."""
         known = {f.name for f in dataclasses.fields(cls)}

@@ -7,7 +7,6 @@ Episodes are split over ``num_envs`` envs in fixed quotas (env i runs its own ep
 from __future__ import annotations
 
 import math
-from collections.abc import Callable
 from dataclasses import asdict, dataclass, field
 from typing import Any
 
@@ -17,33 +16,10 @@ from tqdm.auto import tqdm
 
 from . import ENV_ID
 from .config import ScenarioConfig
-from .sim.layout import ACCELERATE, NO_ACTION, OUTCOME_NAMES, SWITCH_RIGHT
+from .policies import SCRIPTED_POLICIES, Policy  # noqa: F401  (re-exported: scripted drivers live there)
+from .sim.layout import OUTCOME_NAMES
 
-# A batch policy maps (observations (n, 5, 100), infos, rng) to actions (n,) in 0..3.
-Policy = Callable[[np.ndarray, dict, np.random.Generator], np.ndarray]
 OUTCOMES = tuple(name for name in OUTCOME_NAMES if name is not None)
-
-
-def random_policy(obs, infos, rng):
-    """Uniformly random primitive actions."""
-    return rng.integers(0, 4, size=len(obs))
-
-
-def no_action_policy(obs, infos, rng):
-    """Keep the start speed, never change lane (ends in a timeout unless something hits it)."""
-    return np.full(len(obs), NO_ACTION)
-
-
-def always_right_policy(obs, infos, rng):
-    """Switch right whenever not switching, with no look at the traffic; accelerate meanwhile."""
-    return np.where(infos["switching"], ACCELERATE, SWITCH_RIGHT)
-
-
-SCRIPTED_POLICIES: dict[str, Policy] = {
-    "random": random_policy,
-    "no-action": no_action_policy,
-    "always-right": always_right_policy,
-}
 
 
 @dataclass

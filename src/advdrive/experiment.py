@@ -18,20 +18,20 @@ from typing import Any
 
 import numpy as np
 
-from .agents.dqn import AGENTS, DQNConfig, read_log
+from .agents.dqn import AGENTS, DQNConfig
 from .agents.groups import DEFAULT_GROUP_SIZE, check_concurrent_memory, seed_groups, train_group
 from .config import ScenarioConfig
+from .curves import learning_curves
 from .evaluation import OUTCOMES, EvaluationResult, Rate, run_episodes
 from .files import save_figure_atomic, write_text_atomic
+from .policies import METHOD_ORDER, TEST_SEED, load_agent, planner_policy
 
 # Table 1 of the paper: collision %, success %, average speed (km/h)
 PAPER_TABLE1: dict[str, tuple[float, float, float]] = {
     "ours-p1": (2.1, 85.0, 54.7), "ours-p3": (2.4, 81.3, 51.5), "primitive": (6.0, 70.1, 57.6),
     "human": (16.0, 79.2, 48.0), "p1": (14.2, 69.4, 55.2), "p2": (11.6, 69.6, 54.1), "p3": (9.9, 71.7, 58.0),
 }
-METHOD_ORDER = ("ours-p1", "ours-p3", "primitive", "human", "p1", "p2", "p3")
 PLANNER_METHODS = ("p1", "p2", "p3")
-TEST_SEED = 10_000  # test env seeds 10,000 + i; training envs use 1,000,000 + ... (agents.dqn)
 
 
 @dataclass(frozen=True)
@@ -103,17 +103,13 @@ def train_and_test(agents: list[str], planners: list[str], budget: Budget, seeds
 def _train_and_test_job(task: dict[str, Any], report=None) -> list[dict[str, Any]]:
     """A backend job: train a seed group and test each of its runs, or test one planner. Every
     method meets the same test episodes (env seeds from TEST_SEED)."""
-    from .agents.policy import GreedyAgent
-    from .planners import make_planner
-
     scenario = ScenarioConfig.from_dict(task["scenario"])
     if "planner" in task:
-        planner = make_planner(task["planner"], scenario)
-        policies = [lambda obs, infos, rng: planner.batch(obs, infos)]
+        policies = [planner_policy(task["planner"], scenario)]
         method = task["planner"]
     else:
         train_group(task["cfgs"], task["run_dirs"], report)
-        policies = [GreedyAgent.from_checkpoint(d, expect_agent=task["agent"]) for d in task["run_dirs"]]
+        policies = [load_agent(d, expect_agent=task["agent"]) for d in task["run_dirs"]]
         method = task["agent"]
     episodes = task["episodes"]
     return [run_episodes(p, episodes, seed=TEST_SEED, num_envs=min(64, episodes), config=scenario,
@@ -208,20 +204,6 @@ def table1_csv(table: dict[str, Any]) -> str:
 
 
 # ---- Figure 2 ----------------------------------------------------------------------------
-def learning_curves(run_dirs: dict[tuple[str, int], Path], block: int = 50) -> list[dict[str, Any]]:
-    """Per agent and seed, per block of 50 training episodes: collision rate and mean reward."""
-    rows = []
-    for (agent, seed), run_dir in sorted(run_dirs.items()):
-        log = read_log(run_dir)
-        for b in range(len(log) // block):
-            chunk = log[b * block:(b + 1) * block]
-            rows.append({"agent": agent, "seed": seed, "block": b + 1, "episodes": (b + 1) * block,
-                         "collision_rate": sum(r["outcome"] == "collision" for r in chunk) / block,
-                         "mean_reward": float(np.mean([r["return"] for r in chunk])),
-                         "planner_fraction": float(np.mean([r["planner_fraction"] for r in chunk]))})
-    return rows
-
-
 def figure2(curves: list[dict[str, Any]], path: Path, budget: Budget) -> None:
     import matplotlib
 

@@ -17,6 +17,7 @@ from __future__ import annotations
 
 import dataclasses
 import difflib
+import json
 import math
 import signal
 import time
@@ -147,8 +148,25 @@ class DQNConfig:
         d["scenario"] = self.scenario.to_dict()
         return d
 
+    @staticmethod
+    def overrides_from(pairs: list[str]) -> dict[str, Any]:
+        """``["batch_size=64", "hidden_sizes=[64,64]"]`` (``--hp`` options) -> field overrides (JSON
+        values, else text); :meth:`from_dict` checks them."""
+        out: dict[str, Any] = {}
+        for pair in pairs:
+            key, sep, raw = pair.partition("=")
+            if not sep:
+                raise ValueError(f"--hp takes KEY=VALUE, got {pair!r}")
+            try:
+                out[key] = json.loads(raw)  # numbers, lists, true/false
+            except json.JSONDecodeError:
+                out[key] = raw
+        return out
+
     @classmethod
     def from_dict(cls, d: dict[str, Any]) -> DQNConfig:
+        if not isinstance(d, dict):
+            raise ValueError(f"a DQNConfig is a JSON object of fields, got {type(d).__name__}")
         d = dict(d)
         known = {f.name for f in dataclasses.fields(cls)}
         for key in sorted(set(d) - known):
@@ -376,7 +394,8 @@ def sample_stacked(replays: Sequence[ReplayBuffer], rngs: Sequence[np.random.Gen
     for i, (replay, rng) in enumerate(zip(replays, rngs, strict=True)):
         rows, envs = replay.sample_indices(batch_size, rng)
         obs[i], next_obs[i] = replay.obs[rows, envs], replay.obs[(rows + 1) % replay.rows, envs]
-        actions[i], rewards[i], dones[i] = replay.actions[rows, envs], replay.rewards[rows, envs], replay.dones[rows, envs]
+        actions[i], rewards[i] = replay.actions[rows, envs], replay.rewards[rows, envs]
+        dones[i] = replay.dones[rows, envs]
     return {"obs": torch.from_numpy(obs), "actions": torch.from_numpy(actions), "rewards": torch.from_numpy(rewards),
             "dones": torch.from_numpy(dones), "next_obs": torch.from_numpy(next_obs)}
 
@@ -716,7 +735,8 @@ class Trainer:
             for i, p in enumerate(self.online.parameters):
                 slots = self.optimizer.state.setdefault(p, {})
                 for slot in ("exp_avg", "exp_avg_sq"):
-                    slots.setdefault(slot, torch.zeros_like(p.detach()))[k] = torch.from_numpy(arrays[f"adam.{i}.{slot}"])
+                    moments = slots.setdefault(slot, torch.zeros_like(p.detach()))
+                    moments[k] = torch.from_numpy(arrays[f"adam.{i}.{slot}"])
                 slots["step"] = torch.from_numpy(arrays[f"adam.{i}.step"]).clone()
         learner.replay.load_state_arrays(arrays)
         learner.env_steps = int(arrays["counters"][2])

@@ -9,24 +9,23 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
+from ..arguments import non_negative_int, positive_int
 from ..config import ScenarioConfig
+from ..policies import TEST_SEED
+from ..sim.layout import ACTION_NAMES
 
 DEFAULT_RUNS = Path("runs/full")  # where `advdrive reproduce --full` leaves the agents (seed 0)
 
 
 def _policy_names() -> list[str]:
-    from ..agents import AGENTS
-    from ..evaluation import SCRIPTED_POLICIES
-    from ..planners import PLANNERS
+    from ..policies import names
 
-    return sorted(SCRIPTED_POLICIES) + sorted(PLANNERS) + list(AGENTS)
+    return names()
 
 
 def _overrides(pairs: list[str], base: ScenarioConfig) -> ScenarioConfig:
     """``base`` with the ``--set KEY=VALUE`` pairs applied (validated as in the other commands)."""
-    from ..cli import parse_overrides
-
-    given = parse_overrides(pairs)
+    given = ScenarioConfig.from_overrides(pairs)
     keys = [pair.partition("=")[0] for pair in pairs]
     return base.replace(**{key: getattr(given, key) for key in keys})
 
@@ -34,29 +33,26 @@ def _overrides(pairs: list[str], base: ScenarioConfig) -> ScenarioConfig:
 def load_policy(name: str, checkpoint: str | None, pairs: list[str]):
     """(batch policy, scenario). An agent runs on the scenario it was trained on, with ``--set``
     applied on top (e.g. ``max_steps`` to cap episodes); other policies on the default scenario."""
-    from ..agents import AGENTS
-    from ..cli import policy_by_name
+    from ..policies import agent_names, resolve
 
-    if name in AGENTS:
+    if name in agent_names():
         if checkpoint is None:
             raise ValueError(f"policy {name!r} is a trained agent: give its run directory with --checkpoint RUN_DIR")
         return load_agent(checkpoint, pairs, expect_agent=name)
-    if checkpoint is not None:
-        raise ValueError(f"--checkpoint goes with an agent policy ({', '.join(AGENTS)}), not {name!r}")
     config = _overrides(pairs, ScenarioConfig())
-    return policy_by_name(name, config), config
+    return resolve(name, config, checkpoint), config
 
 
 def load_agent(checkpoint: str, pairs: list[str], expect_agent: str | None = None):
     """(GreedyAgent, its training scenario with ``--set`` applied)."""
     import torch
 
-    from ..agents.policy import GreedyAgent
+    from .. import policies
 
     # One thread: a 500-128-128-128 MLP on a handful of rows gains nothing from more, and extra
     # threads fight the simulator for the cores (20x slower on 2 busy cores).
     torch.set_num_threads(1)
-    agent = GreedyAgent.from_checkpoint(checkpoint, expect_agent=expect_agent)
+    agent = policies.load_agent(checkpoint, expect_agent=expect_agent)
     return agent, _overrides(pairs, agent.cfg.scenario)
 
 
@@ -90,7 +86,7 @@ def cmd_success_moments(args: argparse.Namespace) -> int:
     search = search_moments(policy, config, args.episodes, seed=args.seed, num_envs=args.num_envs,
                             per_kind=args.per_kind, kinds=kinds)
     print(search.report())
-    names = list(getattr(policy, "action_names", ["accelerate", "no action", "decelerate", "switch right"]))
+    names = list(getattr(policy, "action_names", ACTION_NAMES))
     written = write_strips(search, config, names, Path(args.out))
     for path in written:
         print(f"wrote {path}")
@@ -115,13 +111,6 @@ def cmd_explain(args: argparse.Namespace) -> int:
 
 
 # ---- parser ---------------------------------------------------------------------------------------------
-def _positive_int(text: str) -> int:
-    value = int(text)
-    if value < 1:
-        raise argparse.ArgumentTypeError(f"must be a positive integer, got {text}")
-    return value
-
-
 def _positive_float(text: str) -> float:
     value = float(text)
     if value <= 0:
@@ -141,13 +130,13 @@ def register(subparsers) -> None:
     rec = subparsers.add_parser("record", help="episodes of a policy as a video (.mp4 or .gif), real time")
     rec.add_argument("--policy", required=True, choices=names)
     rec.add_argument("--checkpoint", metavar="RUN_DIR", help="the training run of an agent policy")
-    rec.add_argument("--episodes", type=_positive_int, default=1)
+    rec.add_argument("--episodes", type=positive_int, default=1)
     rec.add_argument("--out", required=True, metavar="FILE.mp4|FILE.gif|FILE.png",
                      help="video, or one still frame (.png) of the first episode")
-    rec.add_argument("--seed", type=int, default=10_000, help="env seed (default: the first test seed)")
-    rec.add_argument("--every", type=_positive_int, help="keep every K-th step (default 1 for mp4, 5 for gif)")
+    rec.add_argument("--seed", type=non_negative_int, default=TEST_SEED, help="env seed (default: the first test seed)")
+    rec.add_argument("--every", type=positive_int, help="keep every K-th step (default 1 for mp4, 5 for gif)")
     rec.add_argument("--fps", type=_positive_float, help="frame rate (default: real time, 1 / (0.016 s * every))")
-    rec.add_argument("--height", type=_positive_int, default=720, help="frame height in pixels (even, >= 240)")
+    rec.add_argument("--height", type=positive_int, default=720, help="frame height in pixels (even, >= 240)")
     rec.add_argument("--at", type=int, default=60, metavar="STEP", help="with FILE.png: the state after STEP steps")
     _add_set(rec)
     rec.set_defaults(func=cmd_record)
@@ -159,10 +148,10 @@ def register(subparsers) -> None:
     sm.add_argument("--policy", default="ours-p1", choices=names)
     sm.add_argument("--checkpoint", metavar="RUN_DIR",
                     help=f"the agent's training run (default for agents: {DEFAULT_RUNS}/POLICY-seed0)")
-    sm.add_argument("--episodes", type=_positive_int, default=200, help="episodes to search")
-    sm.add_argument("--seed", type=int, default=10_000, help="first env seed (default: the test seeds)")
-    sm.add_argument("--num-envs", type=_positive_int, default=8)
-    sm.add_argument("--per-kind", type=_positive_int, default=1, help="strips to draw per kind of moment")
+    sm.add_argument("--episodes", type=positive_int, default=200, help="episodes to search")
+    sm.add_argument("--seed", type=non_negative_int, default=TEST_SEED, help="first env seed (default: the test seeds)")
+    sm.add_argument("--num-envs", type=positive_int, default=8)
+    sm.add_argument("--per-kind", type=positive_int, default=1, help="strips to draw per kind of moment")
     sm.add_argument("--kinds", help="comma-separated subset of merge-between,pass,adversary-gap")
     sm.add_argument("--out", default="results/success-moments", metavar="DIR")
     _add_set(sm)
@@ -172,9 +161,9 @@ def register(subparsers) -> None:
                                "window (Figure 3), and when it chooses its planner")
     ex.add_argument("--checkpoint", required=True, metavar="RUN_DIR")
     ex.add_argument("--out", required=True, metavar="DIR")
-    ex.add_argument("--episodes", type=_positive_int, default=100, help="episodes to run")
-    ex.add_argument("--seed", type=int, default=10_000, help="first env seed (default: the test seeds)")
-    ex.add_argument("--num-envs", type=_positive_int, default=8)
-    ex.add_argument("--moments", type=_positive_int, default=4, help="sampled moments to draw")
+    ex.add_argument("--episodes", type=positive_int, default=100, help="episodes to run")
+    ex.add_argument("--seed", type=non_negative_int, default=TEST_SEED, help="first env seed (default: the test seeds)")
+    ex.add_argument("--num-envs", type=positive_int, default=8)
+    ex.add_argument("--moments", type=positive_int, default=4, help="sampled moments to draw")
     _add_set(ex)
     ex.set_defaults(func=cmd_explain)

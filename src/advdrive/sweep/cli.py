@@ -7,7 +7,7 @@ import sys
 from pathlib import Path
 
 from ..agents.groups import DEFAULT_GROUP_SIZE
-from ..cli import _positive_int
+from ..arguments import positive_int
 from ..files import check_writable
 
 DEFAULT_METHODS = "ours-p1,primitive,p1,p2,p3"
@@ -22,25 +22,25 @@ def register(subparsers) -> None:
                     "or failed ones. Writes SWEEP_DIR/summary.md (.csv, .json), robustness.png and "
                     "learning_curves.png. See docs/sweeps.md.")
     sw.add_argument("--methods", default=DEFAULT_METHODS, help=f"comma-separated (default {DEFAULT_METHODS})")
-    sw.add_argument("--seeds", type=_positive_int, default=3, help="seeds 0..K-1 per method and scenario")
+    sw.add_argument("--seeds", type=positive_int, default=3, help="seeds 0..K-1 per method and scenario")
     sw.add_argument("--adversary-prob", default=DEFAULT_PROBS, metavar="P,P",
                     help=f"adversaries' per-step lane-change probabilities, a scenario each (default {DEFAULT_PROBS})")
-    sw.add_argument("--episodes", type=_positive_int, default=3000, help="training episodes per learning job")
-    sw.add_argument("--test-episodes", type=_positive_int, default=500, help="test episodes per job")
-    sw.add_argument("--curve-block", type=_positive_int, default=50,
+    sw.add_argument("--episodes", type=positive_int, default=3000, help="training episodes per learning job")
+    sw.add_argument("--test-episodes", type=positive_int, default=500, help="test episodes per job")
+    sw.add_argument("--curve-block", type=positive_int, default=50,
                     help="training episodes per point of the learning curves (default 50, as Figure 2)")
     sw.add_argument("--out", required=True, metavar="SWEEP_DIR")
     sw.add_argument("--ray", action="store_true", help="run the jobs as Ray tasks (pip install 'advdrive[ray]')")
     sw.add_argument("--address", help="the Ray cluster to join (default: $RAY_ADDRESS, else a Ray instance started "
                     "here)")
-    sw.add_argument("--workers", type=_positive_int,
+    sw.add_argument("--workers", type=positive_int,
                     help="local processes at a time, or the CPUs of a Ray instance started here (default: the cores)")
     sw.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
                     help="override a ScenarioConfig field for every job (the adversary probability comes from "
                     "--adversary-prob)")
     sw.add_argument("--hp", action="append", default=[], metavar="KEY=VALUE",
                     help="override a DQNConfig field for every learning job, e.g. --hp batch_size=64")
-    sw.add_argument("--group-size", type=_positive_int, default=DEFAULT_GROUP_SIZE,
+    sw.add_argument("--group-size", type=positive_int, default=DEFAULT_GROUP_SIZE,
                     help="learning jobs that differ only by seed train stacked in one process, this many at most "
                     f"(default {DEFAULT_GROUP_SIZE}, from benchmarks/train_throughput.py)")
     sw.add_argument("--split", choices=["test", "validation"], default="test",
@@ -51,7 +51,8 @@ def register(subparsers) -> None:
 
 
 def cmd_sweep(args: argparse.Namespace) -> int:
-    from ..cli import parse_hp, parse_overrides  # lazy: advdrive.cli imports this module to register the command
+    from ..agents.dqn import DQNConfig
+    from ..config import ScenarioConfig
     from .backends import make_backend
     from .jobs import make_specs
     from .report import write_summary
@@ -59,11 +60,11 @@ def cmd_sweep(args: argparse.Namespace) -> int:
 
     if any(p.partition("=")[0] == "adversary_lane_change_prob" for p in args.set):
         raise ValueError("the adversary probability is swept: give it with --adversary-prob, not --set")
-    scenario = parse_overrides(args.set)
+    scenario = ScenarioConfig.from_overrides(args.set)
     # every spec is validated before a backend starts
     specs = make_specs(_names(args.methods), list(range(args.seeds)), _probs(args.adversary_prob),
                        train_episodes=args.episodes, test_episodes=args.test_episodes, scenario=scenario,
-                       dqn=parse_hp(args.hp), curve_block=args.curve_block, split=args.split)
+                       dqn=DQNConfig.overrides_from(args.hp), curve_block=args.curve_block, split=args.split)
     out = Path(args.out)
     check_writable(out, directory=True)
     finished = finished_jobs(out.resolve(), specs)  # refuses results of other settings before Ray starts

@@ -18,8 +18,8 @@ from typing import Any
 
 from ..agents.dqn import AGENTS, DQNConfig
 from ..config import ScenarioConfig
-from ..experiment import METHOD_ORDER, TEST_SEED
 from ..planners import PLANNERS
+from ..policies import METHOD_ORDER, TEST_SEED
 
 TEST_SEED_STRIDE = 1_000  # job seed s tests on env seeds TEST_SEED + 1000 s + i, i < 64
 VALIDATION_SEED = 2_000_000  # --split validation: env seeds 2,000,000 + 1000 s + i (past all training seeds)
@@ -169,21 +169,17 @@ def run_job(spec: dict[str, Any], run_dir: str) -> dict[str, Any]:
 
 def _test(job: JobSpec, run_dir: str) -> dict[str, Any]:
     """A trained (or planner) job's test episodes and, for learners, its learning curve."""
-    from ..agents.policy import GreedyAgent
+    from ..curves import learning_curves
     from ..evaluation import run_episodes
-    from ..experiment import learning_curves
-    from ..planners import make_planner
+    from ..policies import load_agent, planner_policy
 
     scenario = job.scenario_config()
     curve = None
     if job.learns:
-        policy = GreedyAgent.from_checkpoint(run_dir, expect_agent=job.method)
+        policy = load_agent(run_dir, expect_agent=job.method)
         curve = learning_curves({(job.method, job.seed): Path(run_dir)}, block=job.curve_block)
     else:
-        planner = make_planner(job.method, scenario)
-
-        def policy(obs, infos, rng):
-            return planner.batch(obs, infos)
+        policy = planner_policy(job.method, scenario)
 
     evaluation = run_episodes(policy, job.test_episodes, seed=job.test_seed, num_envs=min(64, job.test_episodes),
                               config=scenario, policy_name=job.method, progress=False)

@@ -19,8 +19,8 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-from ..files import write_text_atomic
 from ..agents.groups import DEFAULT_GROUP_SIZE, check_concurrent_memory, seed_groups
+from ..files import write_text_atomic
 from .backends import Backend, JobFailure, LocalBackend, TrainingProgress
 from .jobs import JobSpec, group_key, run_group
 

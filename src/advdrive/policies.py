@@ -1,0 +1,102 @@
+"""Every policy by name: scripted drivers, the planners, and trained agents from a checkpoint.
+
+``resolve(name, scenario, checkpoint)`` is the one mapping from a method name to a batch policy,
+used by ``evaluate``, ``record``, ``explain``, ``reproduce`` and ``sweep``; adding a policy means
+adding it here. Also the test seed base that every held-out evaluation starts from.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from pathlib import Path
+
+import numpy as np
+
+from .config import ScenarioConfig
+from .sim.layout import ACCELERATE, NO_ACTION, SWITCH_RIGHT
+
+# A batch policy maps (observations (n, 5, 100), infos, rng) to actions (n,) in 0..3.
+Policy = Callable[[np.ndarray, dict, np.random.Generator], np.ndarray]
+
+TEST_SEED = 10_000  # test env seeds 10,000 + i; training envs use 1,000,000 + ... (agents.dqn)
+# Table 1's rows, in the paper's order
+METHOD_ORDER = ("ours-p1", "ours-p3", "primitive", "human", "p1", "p2", "p3")
+
+
+def random_policy(obs, infos, rng):
+    """Uniformly random primitive actions."""
+    return rng.integers(0, 4, size=len(obs))
+
+
+def no_action_policy(obs, infos, rng):
+    """Keep the start speed, never change lane (ends in a timeout unless something hits it)."""
+    return np.full(len(obs), NO_ACTION)
+
+
+def always_right_policy(obs, infos, rng):
+    """Switch right whenever not switching, with no look at the traffic; accelerate meanwhile."""
+    return np.where(infos["switching"], ACCELERATE, SWITCH_RIGHT)
+
+
+SCRIPTED_POLICIES: dict[str, Policy] = {
+    "random": random_policy,
+    "no-action": no_action_policy,
+    "always-right": always_right_policy,
+}
+
+
+def planner_policy(name: str, scenario: ScenarioConfig) -> Policy:
+    """Planner ``name`` (p1, p2, p3) as a batch policy: its suggestion for every env, every step."""
+    from .planners import make_planner
+
+    planner = make_planner(name, scenario)
+
+    def policy(obs, infos, rng):
+        return planner.batch(obs, infos)
+
+    policy.__name__ = name
+    return policy
+
+
+def agent_names() -> list[str]:
+    from .agents.dqn import AGENTS
+
+    return list(AGENTS)
+
+
+def planner_names() -> list[str]:
+    from .planners import PLANNERS
+
+    return sorted(PLANNERS)
+
+
+def names() -> list[str]:
+    """Every name ``resolve`` takes."""
+    return sorted(SCRIPTED_POLICIES) + planner_names() + agent_names()
+
+
+def load_agent(checkpoint: str | Path, expect_agent: str | None = None):
+    """A trained agent's greedy policy (:class:`advdrive.agents.policy.GreedyAgent`) from its run."""
+    from .agents.policy import GreedyAgent
+
+    return GreedyAgent.from_checkpoint(checkpoint, expect_agent=expect_agent)
+
+
+def resolve(name: str, scenario: ScenarioConfig, checkpoint: str | Path | None = None) -> Policy:
+    """The batch policy called ``name``: scripted, a planner on ``scenario``, or the agent in
+    ``checkpoint`` (which must have been trained on ``scenario``)."""
+    if name in agent_names():
+        if checkpoint is None:
+            raise ValueError(f"policy {name!r} is a trained agent: give its run directory with --checkpoint RUN_DIR")
+        agent = load_agent(checkpoint, expect_agent=name)
+        if agent.cfg.scenario != scenario:
+            raise ValueError(f"{checkpoint} was trained on another scenario than the one asked for; "
+                             "pass the same --set overrides as in training")
+        return agent
+    if checkpoint is not None:
+        raise ValueError(f"--checkpoint goes with an agent policy ({', '.join(agent_names())}), not {name!r}")
+    if name in SCRIPTED_POLICIES:
+        return SCRIPTED_POLICIES[name]
+    if name in planner_names():
+        return planner_policy(name, scenario)
+    raise ValueError(f"unknown policy {name!r}; choose from {names()}")
