@@ -74,3 +74,12 @@ def test_replace_validates():
 def test_round_trip_through_dict():
     cfg = ScenarioConfig(n_lanes=5, motorcycle_fraction=0.5)
     assert ScenarioConfig.from_dict(cfg.to_dict()) == cfg
+
+
+def test_every_simulator_parameter_constant_names_its_own_slot():
+    from advdrive.sim import layout
+
+    constants = {name: value for name, value in vars(layout).items() if name.startswith("P_")}
+    assert sorted(constants.values()) == list(range(len(layout.PARAM_NAMES)))  # one each, none missing
+    vec = layout.params_from_config(ScenarioConfig(n_lanes=5, lane_width_m=3.2, max_steps=1234))
+    assert (vec[layout.P_N_LANES], vec[layout.P_LANE_W], vec[layout.P_MAX_STEPS]) == (5, 3.2, 1234)

@@ -91,10 +91,13 @@ def test_wrong_action_raises(make_env, bad):
 
 
 def test_numpy_integer_actions_are_accepted(make_env):
-    env = make_env()
+    env, ref = make_env(), make_env()
     env.reset(seed=0)
-    env.step(np.int64(2))
-    env.step(np.array(1))
+    ref.reset(seed=0)
+    for numpy_action, action in ((np.int64(2), 2), (np.array(1), 1), (np.int8(3), 3)):
+        got, want = env.step(numpy_action), ref.step(action)
+        np.testing.assert_array_equal(got[0], want[0])  # the same step as the Python int
+        assert got[1:4] == want[1:4]
 
 
 def test_step_after_the_end_asks_for_reset(make_env):

@@ -33,12 +33,14 @@ def test_clear_right_lane_gives_switch_right():
 
 
 def test_car_3_m_behind_in_the_right_lane_closing_fast_blocks_the_switch():
-    assert decide(Scene(ego_lane=0, ego_speed_kmh=50, others=(car(1, -7.0, 80),))) != SWITCH_RIGHT
+    # P3 lets it pass: it slows down to take the gap behind it
+    assert decide(Scene(ego_lane=0, ego_speed_kmh=50, others=(car(1, -7.0, 80),))) == DECELERATE
 
 
 def test_car_alongside_in_the_right_lane_blocks_the_switch():
-    assert decide(Scene(ego_lane=0, ego_speed_kmh=60, others=(car(1, 0.0, 60),))) != SWITCH_RIGHT
-    assert decide(Scene(ego_lane=1, ego_speed_kmh=60, others=(car(2, 2.0, 60),))) != SWITCH_RIGHT
+    # the fastest safe route drops back behind the car, then switches
+    assert decide(Scene(ego_lane=0, ego_speed_kmh=60, others=(car(1, 0.0, 60),))) == DECELERATE
+    assert decide(Scene(ego_lane=1, ego_speed_kmh=60, others=(car(2, 2.0, 60),))) == DECELERATE
 
 
 def test_motorcycle_alongside_in_the_right_lane_blocks_the_switch():

@@ -32,13 +32,14 @@ def test_clear_right_lane_gives_switch_right(planner):
 
 @pytest.mark.parametrize("planner", [P1, P2])
 def test_car_alongside_in_the_right_lane_blocks_the_switch(planner):
-    assert decide(planner, Scene(ego_lane=0, others=(ALONGSIDE_RIGHT,))) != SWITCH_RIGHT
+    # no switch, and with nobody ahead the ego drives on toward the speed limit
+    assert decide(planner, Scene(ego_lane=0, others=(ALONGSIDE_RIGHT,))) == ACCELERATE
 
 
 @pytest.mark.parametrize("planner", [P1, P2])
 def test_car_3_m_behind_in_the_right_lane_blocks_the_switch(planner):
     scene = Scene(ego_lane=0, ego_speed_kmh=50, others=(car(1, -7.0, 80),))
-    assert decide(planner, scene) != SWITCH_RIGHT
+    assert decide(planner, scene) == ACCELERATE  # waits for the car to pass, nobody ahead
 
 
 @pytest.mark.parametrize("planner", [P1, P2])
@@ -54,12 +55,13 @@ def test_nobody_ahead_and_right_lane_occupied_drives_toward_the_speed_limit(plan
 
 @pytest.mark.parametrize("planner", [P1, P2])
 def test_small_gap_ahead_in_the_right_lane_blocks_the_switch(planner):
-    assert decide(planner, Scene(ego_lane=1, others=(car(2, 9.0, 60),))) != SWITCH_RIGHT
+    assert decide(planner, Scene(ego_lane=1, others=(car(2, 9.0, 60),))) == ACCELERATE  # own lane is free
 
 
 @pytest.mark.parametrize("planner", [P1, P2])
 def test_small_gap_ahead_in_the_own_lane_blocks_the_switch(planner):
-    assert decide(planner, Scene(ego_lane=1, ego_speed_kmh=60, others=(car(1, 9.0, 60),))) != SWITCH_RIGHT
+    # the leader 9 m ahead (5 m bumper gap) is inside the following distance: brake, do not switch
+    assert decide(planner, Scene(ego_lane=1, ego_speed_kmh=60, others=(car(1, 9.0, 60),))) == DECELERATE
 
 
 @pytest.mark.parametrize("planner", [P1, P2])
@@ -74,7 +76,7 @@ def test_never_asks_to_switch_while_switching(planner):
     p = planner(env.unwrapped.config)
     obs, _, _, _, info = env.step(SWITCH_RIGHT)
     for _ in range(8):
-        assert info["switching"] and p(obs, info) != SWITCH_RIGHT
+        assert info["switching"] and p(obs, info) == ACCELERATE  # nobody ahead: speed up while switching
         obs, _, _, _, info = env.step(NO_ACTION)
 
 
@@ -82,13 +84,13 @@ def test_p2_refuses_a_gap_p1_takes_when_the_car_behind_closes_fast():
     # 12 m behind in the right lane, 80 km/h against the ego's 50: P1's 8 m rule is satisfied.
     scene = Scene(ego_lane=0, ego_speed_kmh=50, others=(car(1, -16.0, 80),))
     assert decide(P1, scene) == SWITCH_RIGHT
-    assert decide(P2, scene) != SWITCH_RIGHT
+    assert decide(P2, scene) == ACCELERATE
 
 
 def test_p2_refuses_to_cut_in_behind_a_much_slower_car():
     scene = Scene(ego_lane=0, ego_speed_kmh=90, others=(car(1, 16.0, 30),))
     assert decide(P1, scene) == SWITCH_RIGHT
-    assert decide(P2, scene) != SWITCH_RIGHT
+    assert decide(P2, scene) == ACCELERATE
 
 
 def test_p2_takes_a_gap_when_the_car_behind_is_far_and_no_faster():

@@ -14,7 +14,8 @@ from collections.abc import Mapping
 from dataclasses import dataclass, field
 from typing import Any
 
-KMH = 1.0 / 3.6  # km/h -> m/s
+MPS_TO_KMH = 3.6  # m/s -> km/h
+KMH = 1.0 / MPS_TO_KMH  # km/h -> m/s
 
 
 def _spec(default, lo, hi, doc, *, lo_open=False, integer=False):

@@ -16,6 +16,7 @@ from tqdm.auto import tqdm
 
 from . import ENV_ID
 from .config import ScenarioConfig
+from .episodes import EpisodeBook
 from .policies import SCRIPTED_POLICIES, Policy  # noqa: F401  (re-exported: scripted drivers live there)
 from .sim.layout import OUTCOME_NAMES
 
@@ -96,33 +97,26 @@ def run_episodes(
     rng = np.random.default_rng(seed)
     obs, infos = env.reset(seed=seed)
     done_count = np.zeros(num_envs, dtype=np.int64)
-    speed_sum = np.zeros(num_envs)
-    ret = np.zeros(num_envs)
-    steps = np.zeros(num_envs, dtype=np.int64)
-    starting = np.zeros(num_envs, dtype=bool)  # this step is the autoreset of a finished episode
+    book = EpisodeBook(num_envs)
     record: dict[str, list] = {"env": [], "outcome": [], "length": [], "mean_speed_kmh": [], "return": []}
     names = getattr(policy, "action_names", None)
     chosen = np.zeros(len(names), dtype=np.int64) if names else None
     bar = tqdm(total=episodes, desc=f"{policy_name}", unit="ep", disable=not progress)
     while (done_count < quota).any():
         obs, rewards, terminated, truncated, infos = env.step(policy(obs, infos, rng))
-        live = ~starting
+        live = book.add(rewards, infos["speed_kmh"])
         if chosen is not None:  # autoreset steps ignore the action: not a decision
             chosen += np.bincount(policy.last_chosen[live & (done_count < quota)], minlength=len(chosen))
-        speed_sum[live] += infos["speed_kmh"][live]
-        ret[live] += rewards[live]
-        steps[live] += 1
         ended = (terminated | truncated) & (done_count < quota)
         for i in np.nonzero(ended)[0]:
+            episode = book.episode(i)
             record["env"].append(int(i))
             record["outcome"].append(str(infos["outcome"][i]))
-            record["length"].append(int(steps[i]))
-            record["mean_speed_kmh"].append(float(speed_sum[i] / steps[i]))
-            record["return"].append(float(ret[i]))
+            for key in ("length", "mean_speed_kmh", "return"):
+                record[key].append(episode[key])
             bar.update(1)
         done_count += ended
-        starting = terminated | truncated
-        speed_sum[starting], ret[starting], steps[starting] = 0.0, 0.0, 0
+        book.end_step(terminated | truncated)
         if bar.n:
             collided = record["outcome"].count("collision") / bar.n
             bar.set_postfix(collision=f"{collided:.1%}", refresh=False)

@@ -283,8 +283,6 @@ def _human_row(path: str | Path | None) -> dict[str, Any] | None:
     """The human column, from recorded sessions (``advdrive play``) when there are any."""
     if path is None or not Path(path).exists():
         return None
-    try:
-        from .human import human_index_row
-    except ImportError:  # the human harness is not part of this build
-        return None
+    from .human import human_index_row
+
     return human_index_row(path)

@@ -36,7 +36,7 @@ os.environ.setdefault("PYGAME_HIDE_SUPPORT_PROMPT", "1")
 import numpy as np  # noqa: E402
 import pygame  # noqa: E402
 
-from .config import ScenarioConfig  # noqa: E402
+from .config import MPS_TO_KMH, ScenarioConfig  # noqa: E402
 from .sim.batch import TrafficBatch  # noqa: E402
 from .sim.layout import (  # noqa: E402
     ACTION_NAMES,
@@ -264,7 +264,7 @@ class TopDownViewer:
         canvas.fill(PANEL_COLOUR, pygame.Rect(left, 0, PANEL_W_PX, self.height_px))
         x = left + 14
         steps = int(counters[STEPS])
-        speed_kmh = vehicles[SPEED, EGO] * 3.6
+        speed_kmh = vehicles[SPEED, EGO] * MPS_TO_KMH
         lane, target = _lane_of(vehicles[X, EGO], cfg), int(counters[EGO_TARGET_LANE])
         y = self._text(canvas, "ADVERSARY LANE CHANGE", x, 14, 18, DIM_TEXT_COLOUR)
         y = self._text(canvas, f"{speed_kmh:5.1f} km/h", x, y + 14, 44)

@@ -37,6 +37,7 @@ from tqdm.auto import tqdm
 from .. import ENV_ID
 from ..config import ScenarioConfig
 from ..decisions import VectorDecisionInterval
+from ..episodes import EpisodeBook
 from ..options import VectorSingleStepOptions
 from ..planners import make_planner
 from ..sim.layout import ACTION_NAMES, N_ACTIONS, OUTCOME_NAMES
@@ -520,9 +521,7 @@ class Trainer:
         self.env = make_env(cfg, cfg.num_envs * len(cfgs))
         self.vector_steps, self.updates, self.pending_updates = 0, 0, 0.0
         rows = cfg.num_envs * len(cfgs)
-        self.starting = np.zeros(rows, dtype=bool)  # this env's next step is its autoreset
-        self.ep_return, self.ep_speed = np.zeros(rows), np.zeros(rows)
-        self.ep_length, self.ep_planner = np.zeros(rows, dtype=np.int64), np.zeros(rows, dtype=np.int64)
+        self.book = EpisodeBook(rows)  # the running episode of every env row
         seeds = [TRAIN_SEED_BASE + c.seed * c.num_envs + i for c in cfgs for i in range(c.num_envs)]
         self.obs, self.infos = self.env.reset(seed=seeds)  # each learner's envs as its single-seed run's
         for k, learner in enumerate(self.learners):
@@ -610,13 +609,13 @@ class Trainer:
         actions = self.act(self.obs)
         obs, rewards, terminated, truncated, infos = self.env.step(actions)
         dones = terminated | truncated
-        live = ~self.starting  # envs whose step was a real transition (not an autoreset)
+        live = self.book.add(rewards, infos["speed_kmh"], actions >= N_ACTIONS)  # False: an autoreset step
         flat = obs.reshape(len(actions), -1)
         for k, learner in enumerate(self.learners):
             learner.replay.add(*(self._rows_of(a, k) for a in (actions, rewards, dones, live, flat)))
             learner.env_steps += int(self._rows_of(live, k).sum())
-        ended = self._account(actions, rewards, dones, live, infos)
-        self.starting = dones
+        ended = self._account(dones, live, infos)
+        self.book.end_step(dones)
         self.obs, self.infos = obs, infos
         self.vector_steps += 1
         steps = self.vector_steps * n  # env steps per learner, autoresets included: the same for all
@@ -637,29 +636,23 @@ class Trainer:
             self._retire_finished()
         return ended
 
-    def _account(self, actions, rewards, dones, live, infos) -> list[dict[str, Any]]:
-        """Per-episode sums; a log row for each episode that ended (per learner in env order, up to its budget)."""
-        self.ep_return[live] += rewards[live]
-        self.ep_speed[live] += infos["speed_kmh"][live]
-        self.ep_length[live] += 1
-        self.ep_planner[live] += actions[live] >= N_ACTIONS
+    def _account(self, dones, live, infos) -> list[dict[str, Any]]:
+        """A log row for each episode that ended (per learner in env order, up to its budget)."""
         rows, n = [], self.cfg.num_envs
         for row_index in np.nonzero(dones & live)[0]:
             learner, i = self.learners[row_index // n], int(row_index % n)
             if learner.finished:
                 continue
-            length = int(self.ep_length[row_index])
-            row = {"episode": len(learner.log), "env": i, "return": float(self.ep_return[row_index]),
-                   "outcome": str(infos["outcome"][row_index]), "length": length,
-                   "mean_speed_kmh": float(self.ep_speed[row_index] / length),
-                   "planner_fraction": float(self.ep_planner[row_index] / length),
+            episode = self.book.episode(row_index)
+            row = {"episode": len(learner.log), "env": i, "return": episode["return"],
+                   "outcome": str(infos["outcome"][row_index]), "length": episode["length"],
+                   "mean_speed_kmh": episode["mean_speed_kmh"], "planner_fraction": episode["planner_fraction"],
                    "epsilon": epsilon_at(len(learner.log), learner.cfg), "env_steps": learner.env_steps}
             learner.log.append(row)
             checkpoint.append_log_row(learner.run_dir, row)
             if learner.writer is not None:
                 _write_scalars(learner.writer, row)
             rows.append(row)
-        self.ep_return[dones], self.ep_speed[dones], self.ep_length[dones], self.ep_planner[dones] = 0, 0, 0, 0
         return rows
 
     def _retire_finished(self) -> None:
@@ -683,8 +676,7 @@ class Trainer:
         self.env.close()
         self.env = make_env(self.cfg, self.cfg.num_envs * len(keep))
         self.obs, self.infos = self.env.set_state(kept_state)
-        for name in ("starting", "ep_return", "ep_speed", "ep_length", "ep_planner"):
-            setattr(self, name, getattr(self, name)[old_rows])
+        self.book.keep(old_rows)
 
     # -- state as named arrays (checkpoints, resume) ---------------------------------------
     def _adam_slots(self) -> dict[str, list[torch.Tensor]]:
@@ -710,8 +702,8 @@ class Trainer:
                 arrays[f"adam.{i}.{slot}"] = (v if slot == "step" else v[k]).detach().numpy().copy()
         arrays.update(learner.replay.state_arrays())
         arrays.update({name: self._rows_of(v, k) for name, v in self.env.unwrapped.get_state().items()})
-        for name in ("starting", "ep_return", "ep_speed", "ep_length", "ep_planner"):
-            arrays[f"episode.{name}"] = self._rows_of(getattr(self, name), k)
+        for name, field_name in _BOOK_ARRAYS.items():
+            arrays[f"episode.{name}"] = self._rows_of(getattr(self.book, field_name), k)
         arrays["counters"] = np.array([self.vector_steps, self.updates, learner.env_steps], dtype=np.int64)
         arrays["pending_updates"] = np.array([self.pending_updates])
         arrays["rng"] = _generator_words(learner.rng)
@@ -746,8 +738,8 @@ class Trainer:
         for name, value in sim_state.items():
             self._rows_of(value, k)[...] = arrays[name]
         self.obs, self.infos = self.env.set_state(sim_state)
-        for name in ("starting", "ep_return", "ep_speed", "ep_length", "ep_planner"):
-            self._rows_of(getattr(self, name), k)[...] = arrays[f"episode.{name}"]
+        for name, field_name in _BOOK_ARRAYS.items():
+            self._rows_of(getattr(self.book, field_name), k)[...] = arrays[f"episode.{name}"]
 
     def model_tensors(self, k: int) -> dict[str, torch.Tensor]:
         return self.online.state_dict(k)
@@ -759,6 +751,11 @@ class Trainer:
     def save(self) -> None:
         for k in range(self.n_learners):
             self.save_learner(k)
+
+
+# checkpoint names of the episode book's arrays
+_BOOK_ARRAYS = {"starting": "starting", "ep_return": "ret", "ep_speed": "speed", "ep_length": "length",
+                "ep_planner": "planner"}
 
 
 def _check_group(cfgs: Sequence[DQNConfig]) -> None:

@@ -18,6 +18,7 @@ import numpy as np
 
 from .. import ENV_ID
 from ..config import ScenarioConfig
+from ..episodes import EpisodeBook
 from ..sim import Scene, TrafficBatch
 from ..viewer import TopDownViewer
 
@@ -114,19 +115,20 @@ def run_traces(policy: Policy, config: ScenarioConfig, episodes: int, *, seed: i
         finished = np.zeros(num_envs, dtype=np.int64)
         builders = [_Builder(i, seed + i, 0) for i in range(num_envs)]
         _add_states(builders, infos, sim, snapshots, range(num_envs))
-        yielded, starting = 0, np.zeros(num_envs, dtype=bool)
+        yielded, book = 0, EpisodeBook(num_envs)
         while yielded < episodes:
             actions = np.asarray(policy(obs, infos, rng), dtype=np.int64)
             chosen = np.asarray(getattr(policy, "last_chosen", actions))
             q = getattr(policy, "last_q", None)
-            for i in np.nonzero(~starting)[0]:  # an autoreset step ignores the action: not a decision
+            for i in np.nonzero(~book.starting)[0]:  # an autoreset step ignores the action: not a decision
                 builders[i].add_decision(int(actions[i]), int(chosen[i]), None if q is None else q[i].copy())
-            obs, _, terminated, truncated, infos = env.step(actions)
-            for i in np.nonzero(starting)[0]:
+            obs, rewards, terminated, truncated, infos = env.step(actions)
+            book.add(rewards, infos["speed_kmh"])
+            for i in np.nonzero(book.starting)[0]:
                 builders[i] = _Builder(int(i), seed + int(i), int(finished[i]))
             _add_states(builders, infos, sim, snapshots, range(num_envs))
-            starting = terminated | truncated
-            for i in np.nonzero(starting)[0]:
+            book.end_step(terminated | truncated)
+            for i in np.nonzero(book.starting)[0]:
                 finished[i] += 1
                 if yielded < episodes:
                     yielded += 1

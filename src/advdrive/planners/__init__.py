@@ -3,15 +3,9 @@
 from .base import Neighbours, Planner, TrafficView
 from .p1 import P1
 from .p2 import P2
+from .p3 import P3
 
-PLANNERS: dict[str, type[Planner]] = {"p1": P1, "p2": P2}
-
-try:  # P3 lands in its own module
-    from .p3 import P3
-
-    PLANNERS["p3"] = P3
-except ImportError:  # pragma: no cover
-    pass
+PLANNERS: dict[str, type[Planner]] = {"p1": P1, "p2": P2, "p3": P3}
 
 
 def make_planner(name: str, config=None) -> Planner:
@@ -21,4 +15,4 @@ def make_planner(name: str, config=None) -> Planner:
     return PLANNERS[name](config)
 
 
-__all__ = ["P1", "P2", "PLANNERS", "Neighbours", "Planner", "TrafficView", "make_planner"]
+__all__ = ["P1", "P2", "P3", "PLANNERS", "Neighbours", "Planner", "TrafficView", "make_planner"]

@@ -112,11 +112,11 @@ E_LATERAL, E_LANE, E_SPEED, E_SWITCHING = range(4)
 # vehicles: float64 (N, 8, M), field-major
 V_PRESENT, V_DY, V_X, V_SPEED, V_VLAT, V_LENGTH, V_WIDTH, V_MOTO = range(8)
 N_VFIELDS = 8
-# parameters: float64 vector
-(P_LANE_W, P_N_LANES, P_EGO_L, P_EGO_W, P_DT, P_ACCEL, P_DECEL, P_VMAX, P_SAFETY, P_LAT_STEP,
- P_LC_STEPS, P_STRIDE, P_STATIONS, P_MARGIN, P_BETA, P_ALPHA, P_LSCALE, P_VSCALE, P_WSCALE,
- P_LEVEL, P_CUTOFF, P_LEAD_BRAKE, P_QUEUE_GAP, P_QUEUE_HEADWAY) = range(24)
-N_PARAMS = 24
+# P3's own parameter vector: float64 (its indices are P3_*, apart from the simulator's P_*)
+(P3_LANE_W, P3_N_LANES, P3_EGO_L, P3_EGO_W, P3_DT, P3_ACCEL, P3_DECEL, P3_VMAX, P3_SAFETY, P3_LAT_STEP,
+ P3_LC_STEPS, P3_STRIDE, P3_STATIONS, P3_MARGIN, P3_BETA, P3_ALPHA, P3_LSCALE, P3_VSCALE, P3_WSCALE,
+ P3_LEVEL, P3_CUTOFF, P3_LEAD_BRAKE, P3_QUEUE_GAP, P3_QUEUE_HEADWAY) = range(24)
+N_P3_PARAMS = 24
 # derived per-vehicle rows, float64 (9, M)
 D_ACTIVE, D_DY, D_XLO, D_XHI, D_XC, D_SPEED, D_VLAT, D_HALF_L, D_SIG_LAT = range(9)
 
@@ -139,18 +139,18 @@ class P3(Planner):
         self.params = P3Params(**params)
         cfg, p = self.config, self.params
         stations = max(1, math.ceil(p.horizon_s / (p.station_steps * cfg.dt_s) - 1e-9))
-        vec = np.zeros(N_PARAMS)
-        vec[P_LANE_W], vec[P_N_LANES] = cfg.lane_width_m, cfg.n_lanes
-        vec[P_EGO_L], vec[P_EGO_W] = cfg.car_length_m, cfg.car_width_m
-        vec[P_DT], vec[P_ACCEL], vec[P_DECEL] = cfg.dt_s, cfg.accel_mps2, cfg.decel_mps2
-        vec[P_VMAX], vec[P_SAFETY] = cfg.speed_limit_kmh * KMH, cfg.safety_distance_m
-        vec[P_LAT_STEP], vec[P_LC_STEPS] = cfg.lateral_speed_mps * cfg.dt_s, cfg.lane_change_steps
-        vec[P_STRIDE], vec[P_STATIONS], vec[P_MARGIN] = p.station_steps, stations, p.margin_m
-        vec[P_BETA], vec[P_ALPHA] = p.risk_beta, p.risk_alpha
-        vec[P_LSCALE], vec[P_VSCALE], vec[P_WSCALE] = p.length_scale, p.speed_scale_s, p.width_scale
-        vec[P_LEVEL], vec[P_CUTOFF] = p.risk_level, p.risk_cutoff
-        vec[P_QUEUE_GAP], vec[P_QUEUE_HEADWAY] = p.queue_gap_m, p.queue_headway_s
-        vec[P_LEAD_BRAKE] = cfg.decel_mps2 if p.leader_brake_mps2 is None else p.leader_brake_mps2
+        vec = np.zeros(N_P3_PARAMS)
+        vec[P3_LANE_W], vec[P3_N_LANES] = cfg.lane_width_m, cfg.n_lanes
+        vec[P3_EGO_L], vec[P3_EGO_W] = cfg.car_length_m, cfg.car_width_m
+        vec[P3_DT], vec[P3_ACCEL], vec[P3_DECEL] = cfg.dt_s, cfg.accel_mps2, cfg.decel_mps2
+        vec[P3_VMAX], vec[P3_SAFETY] = cfg.speed_limit_kmh * KMH, cfg.safety_distance_m
+        vec[P3_LAT_STEP], vec[P3_LC_STEPS] = cfg.lateral_speed_mps * cfg.dt_s, cfg.lane_change_steps
+        vec[P3_STRIDE], vec[P3_STATIONS], vec[P3_MARGIN] = p.station_steps, stations, p.margin_m
+        vec[P3_BETA], vec[P3_ALPHA] = p.risk_beta, p.risk_alpha
+        vec[P3_LSCALE], vec[P3_VSCALE], vec[P3_WSCALE] = p.length_scale, p.speed_scale_s, p.width_scale
+        vec[P3_LEVEL], vec[P3_CUTOFF] = p.risk_level, p.risk_cutoff
+        vec[P3_QUEUE_GAP], vec[P3_QUEUE_HEADWAY] = p.queue_gap_m, p.queue_headway_s
+        vec[P3_LEAD_BRAKE] = cfg.decel_mps2 if p.leader_brake_mps2 is None else p.leader_brake_mps2
         self._params = vec
         phase_steps = p.profile_phase_s / cfg.dt_s
         self._profiles = np.array([
@@ -215,10 +215,10 @@ def _clear(xe, n, s, v, d, prm, lead_b, idx, cnt):
     the ego could also brake (one step late) behind each such vehicle ahead braking at ``lead_b``
     without entering its safety zone, the vehicles between them queued up in front of it
     (lead_b < 0: no braking check)."""
-    half_we = 0.5 * prm[P_EGO_W]
-    need = prm[P_SAFETY] + prm[P_MARGIN]
-    dt, decel = prm[P_DT], prm[P_DECEL]
-    ego_l, queue_gap, queue_headway = prm[P_EGO_L], prm[P_QUEUE_GAP], prm[P_QUEUE_HEADWAY]
+    half_we = 0.5 * prm[P3_EGO_W]
+    need = prm[P3_SAFETY] + prm[P3_MARGIN]
+    dt, decel = prm[P3_DT], prm[P3_DECEL]
+    ego_l, queue_gap, queue_headway = prm[P3_EGO_L], prm[P3_QUEUE_GAP], prm[P3_QUEUE_HEADWAY]
     t = n * dt
     for c in range(cnt):
         j = idx[c]
@@ -286,9 +286,9 @@ def _min_gap_braking(g, ve, vl, be, bl, react):
 def _risk(xe, n, s, v, d, prm, idx, cnt):
     """C(q) at the ego's centre (xe, station of step n) over vehicles idx[:cnt], stopping early
     once above the level."""
-    t = n * prm[P_DT]
-    beta, alpha, cut, level = prm[P_BETA], prm[P_ALPHA], prm[P_CUTOFF], prm[P_LEVEL]
-    lscale, vscale = prm[P_LSCALE], prm[P_VSCALE]
+    t = n * prm[P3_DT]
+    beta, alpha, cut, level = prm[P3_BETA], prm[P3_ALPHA], prm[P3_CUTOFF], prm[P3_LEVEL]
+    lscale, vscale = prm[P3_LSCALE], prm[P3_VSCALE]
     ve = v[n]
     total = 0.0
     for c in range(cnt):
@@ -313,7 +313,7 @@ def _risk(xe, n, s, v, d, prm, idx, cnt):
 @njit(cache=True, error_model="numpy")
 def _trajectory(v0, a1, n1, a2, n_steps, prm, s, v):
     """Ego displacement s[n] and speed v[n] after n steps (the simulator's semi-implicit Euler)."""
-    dt, vmax = prm[P_DT], prm[P_VMAX]
+    dt, vmax = prm[P3_DT], prm[P3_VMAX]
     pos, speed = 0.0, v0
     s[0], v[0] = 0.0, v0
     for n in range(1, n_steps + 1):
@@ -330,10 +330,10 @@ def _derive(ego, veh, prm, d, hard, n_hard, risk, n_risk, sw, sw_lo, sw_hi, n_sw
     l -> l + 1, the switching ego overlaps ``sw[l, :n_sw[l]]`` from step ``sw_lo`` to ``sw_hi`` of
     the switch, and ``mid[l, :n_mid[l]]`` are within the risk cutoff at its intermediate stations.
     Vehicles behind that already overlap the ego laterally are left out (they follow it)."""
-    lw, n_lanes = prm[P_LANE_W], int(prm[P_N_LANES])
-    half_we, ego_l = 0.5 * prm[P_EGO_W], prm[P_EGO_L]
-    cut, lat = prm[P_CUTOFF], prm[P_LAT_STEP]
-    stride, lcs = int(prm[P_STRIDE]), int(prm[P_LC_STEPS])
+    lw, n_lanes = prm[P3_LANE_W], int(prm[P3_N_LANES])
+    half_we, ego_l = 0.5 * prm[P3_EGO_W], prm[P3_EGO_L]
+    cut, lat = prm[P3_CUTOFF], prm[P3_LAT_STEP]
+    stride, lcs = int(prm[P3_STRIDE]), int(prm[P3_LC_STEPS])
     span_steps = ((lcs + stride - 1) // stride) * stride
     xe0 = ego[E_LATERAL]
     l0 = int(ego[E_LANE])
@@ -363,7 +363,7 @@ def _derive(ego, veh, prm, d, hard, n_hard, risk, n_risk, sw, sw_lo, sw_hi, n_sw
         d[D_SPEED, j] = veh[V_SPEED, j]
         d[D_VLAT, j] = vlat
         d[D_HALF_L, j] = 0.5 * (veh[V_LENGTH, j] + ego_l)
-        d[D_SIG_LAT, j] = prm[P_WSCALE] * 0.5 * (hi - lo + 2.0 * half_we)
+        d[D_SIG_LAT, j] = prm[P3_WSCALE] * 0.5 * (hi - lo + 2.0 * half_we)
         if not active:
             continue
         for lane in range(l0, n_lanes):
@@ -399,8 +399,8 @@ def _switch_clear(n_k, s, v, d, prm, sw, sw_lo, sw_hi, cnt):
     """A switch starting at step n_k keeps clear of every vehicle it overlaps, over the steps it
     overlaps it. The ego's speed is monotone along a profile, so the bumper gap to one vehicle
     falls then rises at most once: the ends of the overlap suffice unless it turns inside."""
-    need = prm[P_SAFETY] + prm[P_MARGIN]
-    dt = prm[P_DT]
+    need = prm[P3_SAFETY] + prm[P3_MARGIN]
+    dt = prm[P3_DT]
     for c in range(cnt):
         j = sw[c]
         a, b = n_k + sw_lo[c], n_k + sw_hi[c]
@@ -420,7 +420,7 @@ def _switch_clear(n_k, s, v, d, prm, sw, sw_lo, sw_hi, cnt):
 @njit(cache=True, error_model="numpy")
 def _committed_ok(x0, x_target, r0, s, v, d, prm, idx, cnt):
     """The rest of a switch under way (steps 1..r0) stays clear."""
-    lat = prm[P_LAT_STEP]
+    lat = prm[P3_LAT_STEP]
     sign = 1.0 if x_target >= x0 else -1.0
     dist = abs(x_target - x0)
     for n in range(1, r0 + 1):
@@ -435,13 +435,13 @@ def _search(ego, d, prm, r0, s, v, lab, first, node_memo, lead_b, bound, everyon
             hard, n_hard, risk, n_risk, sw, sw_lo, sw_hi, n_sw, mid, n_mid):
     """Dijkstra over (lane, station) for one profile (trajectory s, v): (score, first edge).
     Vehicles ahead may brake at ``lead_b``. Gives up (INF) once no goal can come before ``bound``."""
-    lw = prm[P_LANE_W]
-    n_lanes = int(prm[P_N_LANES])
-    stride, K = int(prm[P_STRIDE]), int(prm[P_STATIONS])
-    lcs = int(prm[P_LC_STEPS])
+    lw = prm[P3_LANE_W]
+    n_lanes = int(prm[P3_N_LANES])
+    stride, K = int(prm[P3_STRIDE]), int(prm[P3_STATIONS])
+    lcs = int(prm[P3_LC_STEPS])
     span = (lcs + stride - 1) // stride  # stations a switch spans
-    dt = prm[P_DT]
-    level = prm[P_LEVEL]
+    dt = prm[P3_DT]
+    level = prm[P3_LEVEL]
     l0 = int(ego[E_LANE])
     switching = ego[E_SWITCHING] != 0.0
     x_target = (l0 + 0.5) * lw
@@ -477,7 +477,7 @@ def _search(ego, d, prm, r0, s, v, lab, first, node_memo, lead_b, bound, everyon
                 ok = True
                 for m in range(1, span):
                     i = m * stride
-                    xe = (lane + 0.5) * lw + min(i * prm[P_LAT_STEP], lw)
+                    xe = (lane + 0.5) * lw + min(i * prm[P3_LAT_STEP], lw)
                     if _risk(xe, n_k + i, s, v, d, prm, mid[lane], n_mid[lane]) > level:
                         ok = False
                         break
@@ -541,12 +541,12 @@ def _same_as_earlier(s_all, v_all, p):
 
 @njit(cache=True, error_model="numpy")
 def plan_one(ego, veh, prm, prof):
-    lw = prm[P_LANE_W]
-    n_lanes = int(prm[P_N_LANES])
-    stride, K = int(prm[P_STRIDE]), int(prm[P_STATIONS])
-    lcs = int(prm[P_LC_STEPS])
+    lw = prm[P3_LANE_W]
+    n_lanes = int(prm[P3_N_LANES])
+    stride, K = int(prm[P3_STRIDE]), int(prm[P3_STATIONS])
+    lcs = int(prm[P3_LC_STEPS])
     span = (lcs + stride - 1) // stride
-    dt, lat = prm[P_DT], prm[P_LAT_STEP]
+    dt, lat = prm[P3_DT], prm[P3_LAT_STEP]
     l0 = int(ego[E_LANE])
     switching = ego[E_SWITCHING] != 0.0
     x_target = (l0 + 0.5) * lw
@@ -581,11 +581,11 @@ def plan_one(ego, veh, prm, prof):
     node_memo = np.empty((n_lanes, K + 1), dtype=np.int8)
     fastest = (r0 + (n_lanes - 1 - l0) * lcs) * dt  # no route can reach the goal sooner
     best, best_first, best_p = INF, FIRST_NONE, -1
-    tiers = 2 if prm[P_LEAD_BRAKE] > 0.0 else 1
+    tiers = 2 if prm[P3_LEAD_BRAKE] > 0.0 else 1
     for tier in range(tiers):
         # tier 1, when nothing is safe if leaders may brake: plan as the paper does, vehicles
         # ahead keep their speed (the queue rule still holds)
-        lead_b = prm[P_LEAD_BRAKE] if tier == 0 else 0.0
+        lead_b = prm[P3_LEAD_BRAKE] if tier == 0 else 0.0
         for p in range(prof.shape[0]):
             s, v = s_all[p], v_all[p]
             if tier == 0:
@@ -612,7 +612,7 @@ def plan_one(ego, veh, prm, prof):
     n_next = max(r0, stride)
     s, v = s_all[0], v_all[0]
     for a_code in (NO_ACTION, DECELERATE, ACCELERATE):
-        a = 0.0 if a_code == NO_ACTION else (-prm[P_DECEL] if a_code == DECELERATE else prm[P_ACCEL])
+        a = 0.0 if a_code == NO_ACTION else (-prm[P3_DECEL] if a_code == DECELERATE else prm[P3_ACCEL])
         _trajectory(ego[E_SPEED], a, 1e9, a, n_next, prm, s, v)
         ok = True
         if switching:

@@ -22,6 +22,7 @@ import math
 import numpy as np
 from numba import njit, prange
 
+from ..config import MPS_TO_KMH
 from .layout import (
     ACCEL,
     ACCELERATE,
@@ -460,7 +461,7 @@ def write_vehicle_list(veh, e, p, out):
         row.lane = lane
         row.corridor = lane * n_corr + corr
         row.speed_mps = veh[e, SPEED, k]
-        row.speed_kmh = veh[e, SPEED, k] * 3.6
+        row.speed_kmh = veh[e, SPEED, k] * MPS_TO_KMH
         dx = veh[e, X_TARGET, k] - x
         row.lateral_speed_mps = 0.0 if dx == 0.0 else (lat_speed if dx > 0.0 else -lat_speed)
         row.length_m = veh[e, LENGTH, k]
@@ -474,7 +475,7 @@ def write_vehicle_list(veh, e, p, out):
 def _write_outputs(veh, cnt, e, p, reward, code, out, obs, vlist):
     out[e, OUT_REWARD] = reward
     out[e, OUT_OUTCOME] = code
-    out[e, OUT_SPEED_KMH] = veh[e, SPEED, 0] * 3.6
+    out[e, OUT_SPEED_KMH] = veh[e, SPEED, 0] * MPS_TO_KMH
     out[e, OUT_LANE] = lane_of(veh[e, X, 0], p)
     out[e, OUT_TARGET_LANE] = cnt[e, EGO_TARGET_LANE]
     out[e, OUT_SWITCHING] = 1.0 if veh[e, X, 0] != veh[e, X_TARGET, 0] else 0.0

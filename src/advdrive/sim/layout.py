@@ -69,18 +69,54 @@ PARAM_NAMES = (
     "timeout_reward", "step_reward", "max_steps", "grid_lanes", "grid_behind_m", "grid_ahead_m",
     "show_ego_in_grid", "road_edge_value",
 )
-(
-    P_N_LANES, P_CORRIDORS, P_LANE_W, P_WINDOW_HALF, P_N_ADV,
-    P_ADV_PROB, P_SPAWN_VMIN, P_SPAWN_VMAX,
-    P_MOTO_FRAC, P_CAR_L, P_CAR_W, P_MOTO_L,
-    P_MOTO_W, P_LAT_STEP, P_SPAWN_GAP, P_START_CLEAR,
-    P_IDM_A, P_IDM_B, P_IDM_T, P_IDM_S0,
-    P_MAX_BRAKE, P_YIELD_EGO, P_DT, P_ACCEL, P_DECEL,
-    P_VMAX, P_EGO_V0, P_EGO_LANE0, P_SAFETY_M,
-    P_END_ON_SAFETY, P_R_SUCCESS, P_R_COLLISION, P_R_SAFETY,
-    P_R_TIMEOUT, P_R_STEP, P_MAX_STEPS, P_GRID_LANES, P_GRID_BEHIND, P_GRID_AHEAD,
-    P_SHOW_EGO, P_EDGE_VALUE,
-) = range(len(PARAM_NAMES))
+
+
+def _param(name: str) -> int:
+    """The index of a parameter in the vector: each constant is tied to its name, not to a position."""
+    return PARAM_NAMES.index(name)
+
+
+P_N_LANES = _param("n_lanes")
+P_CORRIDORS = _param("corridors_per_lane")
+P_LANE_W = _param("lane_width_m")
+P_WINDOW_HALF = _param("window_half_m")
+P_N_ADV = _param("n_adversaries")
+P_ADV_PROB = _param("adversary_lane_change_prob")
+P_SPAWN_VMIN = _param("spawn_speed_min_mps")
+P_SPAWN_VMAX = _param("spawn_speed_max_mps")
+P_MOTO_FRAC = _param("motorcycle_fraction")
+P_CAR_L = _param("car_length_m")
+P_CAR_W = _param("car_width_m")
+P_MOTO_L = _param("motorcycle_length_m")
+P_MOTO_W = _param("motorcycle_width_m")
+P_LAT_STEP = _param("lateral_step_m")
+P_SPAWN_GAP = _param("spawn_gap_m")
+P_START_CLEAR = _param("start_clearance_m")
+P_IDM_A = _param("idm_accel_mps2")
+P_IDM_B = _param("idm_comfort_decel_mps2")
+P_IDM_T = _param("idm_time_headway_s")
+P_IDM_S0 = _param("idm_min_gap_m")
+P_MAX_BRAKE = _param("max_brake_mps2")
+P_YIELD_EGO = _param("others_yield_to_ego")
+P_DT = _param("dt_s")
+P_ACCEL = _param("accel_mps2")
+P_DECEL = _param("decel_mps2")
+P_VMAX = _param("speed_limit_mps")
+P_EGO_V0 = _param("ego_start_speed_mps")
+P_EGO_LANE0 = _param("ego_start_lane")
+P_SAFETY_M = _param("safety_distance_m")
+P_END_ON_SAFETY = _param("end_on_safety_breaking")
+P_R_SUCCESS = _param("success_reward")
+P_R_COLLISION = _param("collision_reward")
+P_R_SAFETY = _param("safety_reward")
+P_R_TIMEOUT = _param("timeout_reward")
+P_R_STEP = _param("step_reward")
+P_MAX_STEPS = _param("max_steps")
+P_GRID_LANES = _param("grid_lanes")
+P_GRID_BEHIND = _param("grid_behind_m")
+P_GRID_AHEAD = _param("grid_ahead_m")
+P_SHOW_EGO = _param("show_ego_in_grid")
+P_EDGE_VALUE = _param("road_edge_value")
 
 
 def params_from_config(cfg: ScenarioConfig) -> np.ndarray:
