@@ -6,7 +6,7 @@ import numpy as np
 
 from advdrive.config import KMH, ScenarioConfig
 from advdrive.sim import TrafficBatch
-from advdrive.sim.layout import ADVERSARY, DESIRED_SPEED, MOTORCYCLE, NO_ACTION, PRESENT, X, X_TARGET, Y
+from advdrive.sim.layout import ADVERSARY, DESIRED_SPEED, MOTORCYCLE, NO_ACTION, PRESENT, X_TARGET, X, Y
 
 N_ENVS, STEPS, PROB = 256, 600, 0.05
 
