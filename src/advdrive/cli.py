@@ -115,7 +115,7 @@ def cmd_reproduce(args: argparse.Namespace) -> int:
 def build_parser() -> argparse.ArgumentParser:
     from .policies import SCRIPTED_POLICIES, TEST_SEED, names
 
-    parser = argparse.ArgumentParser(prog="advdrive", description=__doc__)
+    parser = _Parser(prog="advdrive", description=__doc__)
     sub = parser.add_subparsers(dest="command", required=True)
     sim = sub.add_parser("simulate", help="run episodes with a scripted policy and print outcome rates and speed")
     sim.add_argument("--policy", choices=sorted(SCRIPTED_POLICIES), default="random")
@@ -180,6 +180,13 @@ def build_parser() -> argparse.ArgumentParser:
 
     register_sweep(sub)
     return parser
+
+
+class _Parser(argparse.ArgumentParser):
+    """Usage errors as one line naming the option (sub-commands' parsers are of this class too)."""
+
+    def error(self, message: str):
+        self.exit(2, f"{self.prog}: error: {message} (see {self.prog} --help)\n")
 
 
 def main(argv: list[str] | None = None) -> int:
