@@ -449,8 +449,9 @@ def dqn_update(online: StackedQ, target: StackedQ, optimizer: torch.optim.Optimi
     grads = [p.grad for p in online.parameters]
     norms = torch.stack([g.pow(2).flatten(1).sum(dim=1) for g in grads]).sum(dim=0).sqrt()
     scale = (max_grad_norm / (norms + 1e-6)).clamp(max=1.0)
-    for g in grads:
-        g.mul_(scale.view(-1, *([1] * (g.dim() - 1))))
+    if bool((scale < 1.0).any()):  # where no clip binds the scale is exactly 1: skip the multiplies
+        for g in grads:
+            g.mul_(scale.view(-1, *([1] * (g.dim() - 1))))
     optimizer.step()
     return losses.detach()
 
