@@ -19,35 +19,41 @@ from pathlib import Path
 
 from advdrive.files import write_text_atomic
 from advdrive.sweep import LocalBackend, make_specs, run_sweep
-from advdrive.sweep.runner import read_result
 from advdrive.sweep.stats import describe
 
 # arm -> DQNConfig overrides; "baseline" is the paper's preset
 ARMS: dict[str, dict] = {
     "baseline": {},
+    "interval4": {"decision_interval": 4},
+    "interval8": {"decision_interval": 8},
     "double": {"double_dqn": True},
     "dueling": {"dueling": True},
-    "polyak": {"target_polyak": 0.005},
     "n_step3": {"n_step": 3},
-    "interval4": {"decision_interval": 4},
+    "polyak": {"target_polyak": 0.005},
+    "combo": {"decision_interval": 4, "double_dqn": True, "dueling": True, "n_step": 3},
     "batch128": {"batch_size": 128},
     "train_freq1": {"train_frequency": 1},
 }
+DEFAULT_ARMS = "baseline,interval4,interval8,double,dueling,n_step3,polyak,combo"
 METRICS = ("collision", "success", "safety", "timeout")
 
 
-def summarise(runs: Path, arms: list[str], specs_of: dict) -> dict:
+def summarise(runs: Path, arms: list[str]) -> dict:
+    """Every finished job of every arm so far (all probabilities run, whichever call ran them)."""
     rows = []
     for arm in arms:
         by_cell: dict = {}
-        for spec in specs_of[arm]:
-            result = read_result(runs / arm, spec)
-            if result is not None:
-                by_cell.setdefault((spec.method, spec.adversary_prob), []).append(result)
+        for path in sorted((runs / arm / "results").rglob("*.json")):
+            result = json.loads(path.read_text())
+            spec = result["spec"]
+            if spec.get("split") != "validation":
+                continue
+            by_cell.setdefault((spec["method"], spec["adversary_prob"]), []).append(result)
         interval = ARMS[arm].get("decision_interval", 1)
         for (method, prob), results in sorted(by_cell.items()):
             ev = [r["evaluation"] for r in results]
-            row = {"arm": arm, "hp": ARMS[arm], "method": method, "adversary_prob": prob, "seeds": len(ev)}
+            row = {"arm": arm, "hp": ARMS[arm], "method": method, "adversary_prob": prob, "seeds": len(ev),
+                   "train_episodes": results[0]["spec"]["train_episodes"]}
             for metric in METRICS:
                 row[metric] = describe([100 * e["rates"][metric]["rate"] for e in ev])
             row["decisions_per_episode"] = describe([e["mean_length_steps"] / interval for e in ev])
@@ -72,7 +78,7 @@ def markdown(summary: dict, episodes: int, test_episodes: int) -> str:
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__)
-    parser.add_argument("--arms", default=",".join(ARMS))
+    parser.add_argument("--arms", default=DEFAULT_ARMS, help=f"comma-separated, of {', '.join(ARMS)}")
     parser.add_argument("--methods", default="ours-p1,primitive")
     parser.add_argument("--probs", default="0,0.01")
     parser.add_argument("--seeds", type=int, default=3)
@@ -98,7 +104,7 @@ def main() -> None:
               f"({time.monotonic() - started:.0f} s)", flush=True)
         for job_id, failure in report.failed.items():
             print(f"  FAILED {job_id}: {failure.error}", flush=True)
-        summary = summarise(runs, arms[: i + 1], specs_of)
+        summary = summarise(runs, [a for a in ARMS if (runs / a).is_dir()])
         write_text_atomic(out / "summary.json", json.dumps(summary, indent=2))
         write_text_atomic(out / "summary.md", markdown(summary, args.episodes, args.test_episodes))
 
