@@ -188,3 +188,20 @@ def test_a_wheel_mapping_with_a_nan_rest_or_a_list_is_refused_naming_the_file(tm
     path.write_text("[1, 2]")
     with pytest.raises(ValueError, match=r"wheel.json: a wheel mapping is a JSON object"):
         load_wheel_config(path)
+
+
+def compile_in_worker(x):
+    """A numba function compiled inside a pool worker (as a fresh install compiles the kernels there)."""
+    from numba import njit
+
+    @njit
+    def plus_one(a):
+        return a + 1
+
+    return plus_one(x)
+
+
+def test_numba_can_compile_inside_a_pool_worker():
+    from advdrive.sweep import LocalBackend
+
+    assert dict(LocalBackend(2).run(compile_in_worker, [(1,), (2,)])) == {0: 2, 1: 3}

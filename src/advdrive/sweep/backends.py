@@ -85,12 +85,15 @@ def _picklable(err: BaseException) -> BaseException | None:
 
 
 def limit_threads() -> None:
-    """One core per job: numba's and torch's thread pools would each take every core of the machine."""
-    os.environ["NUMBA_NUM_THREADS"] = "1"
+    """One core per job: numba's and torch's thread pools would each take every core of the machine.
+
+    Only ``numba.set_num_threads``: numba is already imported (advdrive's package import), and setting
+    NUMBA_NUM_THREADS now would make every later compile in the worker fail ("Cannot set
+    NUMBA_NUM_THREADS to a different value once the threads have been launched")."""
     import numba
     import torch
 
-    numba.set_num_threads(1)  # numba is already imported (advdrive's package import), so its env var came late
+    numba.set_num_threads(1)
     torch.set_num_threads(1)
 
 
