@@ -64,7 +64,8 @@ def legacy(cfg: DQNConfig, vector_steps: int, tmp: Path) -> dict[str, float] | N
     module = importlib.util.module_from_spec(spec)
     sys.modules[spec.name] = module
     spec.loader.exec_module(module)
-    old_cfg = module.DQNConfig.from_dict(cfg.to_dict())
+    known = {f.name for f in __import__("dataclasses").fields(module.DQNConfig)}
+    old_cfg = module.DQNConfig.from_dict({k: v for k, v in cfg.to_dict().items() if k in known})
     trainer = module.Trainer(old_cfg, tmp / f"legacy-{cfg.train_frequency}", progress=False)
     trainer.obs, trainer.infos = trainer.env.reset(seed=0)
     trainer.replay.start(trainer.obs.reshape(cfg.num_envs, -1))
