@@ -1,4 +1,4 @@
-"""Top-down viewer of one simulation of a :class:`~advdrive.sim.TrafficBatch` (pygame).
+"""Top-down viewer of one simulation's state (pygame): one env's arrays, from a batch or a recording.
 
 Portrait frame: the road runs up the left part, the ego sits at the vertical centre driving up,
 and about 60 m of road show ahead and behind it at one scale for both axes (6 px/m in the
@@ -139,13 +139,18 @@ class TopDownViewer:
     # ---- public API ----------------------------------------------------------------------
     def draw(self, sim: TrafficBatch, env_index: int, last_action: int | None = None,
              extra_lines: Sequence[str] = (), banner: str | None = None) -> np.ndarray | None:
-        """Draw env ``env_index``: an (H, W, 3) uint8 frame, or None in human mode (shown instead).
+        """Draw env ``env_index`` of a batch (see :meth:`draw_state`)."""
+        if not 0 <= env_index < sim.n_envs:
+            raise IndexError(f"env_index must be in [0, {sim.n_envs - 1}], got {env_index}")
+        return self.draw_state(sim.vehicles[env_index], sim.counters[env_index], last_action, extra_lines, banner)
+
+    def draw_state(self, vehicles: np.ndarray, counters: np.ndarray, last_action: int | None = None,
+                   extra_lines: Sequence[str] = (), banner: str | None = None) -> np.ndarray | None:
+        """Draw one env's state (its vehicle table ``(N_FIELDS, 1 + n_others)`` and counters): an
+        (H, W, 3) uint8 frame, or None in human mode (shown instead).
 
         ``extra_lines`` are printed in the side panel below its read-outs (the legend gives way
         when they need its room); ``banner`` is one line over the middle of the road."""
-        if not 0 <= env_index < sim.n_envs:
-            raise IndexError(f"env_index must be in [0, {sim.n_envs - 1}], got {env_index}")
-        vehicles, counters = sim.vehicles[env_index], sim.counters[env_index]
         self._advance_odometer(vehicles, int(counters[STEPS]))
         canvas = self._canvas
         self._draw_road(canvas)

@@ -153,16 +153,13 @@ class Painter:
     def __init__(self, config: ScenarioConfig, height_px: int = 720):
         self.config = config
         self.viewer = TopDownViewer(config, height_px=height_px)
-        # A one-env batch to hold the copied state: the viewer draws a TrafficBatch and only reads it.
-        self._board = TrafficBatch(config, 1, parallel=False, vehicle_list=False)
 
     def frame(self, trace: Trace, t: int, extra_lines: tuple[str, ...] = ()) -> np.ndarray:
         if trace.vehicles is None or trace.counters is None:
             raise ValueError("this trace was run with snapshots=False: it cannot be drawn")
-        self._board.vehicles[0] = trace.vehicles[t]
-        self._board.counters[0] = trace.counters[t]
         last = int(trace.action[t - 1]) if t > 0 else None
-        return self.viewer.draw(self._board, 0, last_action=last, extra_lines=extra_lines)
+        vehicles = trace.vehicles[t].astype(np.float64)  # stored as float32 to halve the memory
+        return self.viewer.draw_state(vehicles, trace.counters[t], last_action=last, extra_lines=extra_lines)
 
     def vehicle_pixel(self, trace: Trace, t: int, slot: int) -> tuple[int, int]:
         """(column, row) of other vehicle ``slot`` (an index into the vehicle list) at state t."""
