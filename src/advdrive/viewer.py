@@ -38,6 +38,7 @@ import pygame  # noqa: E402
 
 from .config import MPS_TO_KMH, ScenarioConfig  # noqa: E402
 from .sim.batch import TrafficBatch  # noqa: E402
+from .sim.kernels import lane_of  # noqa: E402  (the kernels' own lane rule)
 from .sim.layout import (  # noqa: E402
     ACTION_NAMES,
     ADVERSARY,
@@ -53,6 +54,7 @@ from .sim.layout import (  # noqa: E402
     X_TARGET,
     X,
     Y,
+    params_from_config,
 )
 
 VIEW_HALF_M = 60.0  # road shown ahead of and behind the ego's centre
@@ -95,6 +97,7 @@ class TopDownViewer:
     def __init__(self, config: ScenarioConfig, human: bool = False, fps: int = 60,
                  width_px: int | None = None, height_px: int = 720):
         self.config = config
+        self._params = params_from_config(config)  # for the kernels' lane_of
         self.human = bool(human)
         self.fps = int(fps)
         self.px_per_m = height_px / (2.0 * VIEW_HALF_M)
@@ -218,7 +221,7 @@ class TopDownViewer:
     def _draw_grid_coverage(self, canvas: pygame.Surface, vehicles: np.ndarray) -> None:
         """Faint dashed lines and corner ticks: where the ego's occupancy-grid observation ends."""
         cfg = self.config
-        ego_lane = _lane_of(vehicles[X, EGO], cfg)
+        ego_lane = lane_of(vehicles[X, EGO], self._params)
         half = cfg.grid_lanes // 2
         left, top = self.pixel_of((ego_lane - half) * cfg.lane_width_m, float(cfg.grid_ahead_m))
         right, bottom = self.pixel_of((ego_lane + half + 1) * cfg.lane_width_m, -float(cfg.grid_behind_m))
@@ -270,7 +273,7 @@ class TopDownViewer:
         x = left + 14
         steps = int(counters[STEPS])
         speed_kmh = vehicles[SPEED, EGO] * MPS_TO_KMH
-        lane, target = _lane_of(vehicles[X, EGO], cfg), int(counters[EGO_TARGET_LANE])
+        lane, target = lane_of(vehicles[X, EGO], self._params), int(counters[EGO_TARGET_LANE])
         y = self._text(canvas, "ADVERSARY LANE CHANGE", x, 14, 18, DIM_TEXT_COLOUR)
         y = self._text(canvas, f"{speed_kmh:5.1f} km/h", x, y + 14, 44)
         y = self._draw_speed_bar(canvas, x, y + 4, speed_kmh / cfg.speed_limit_kmh)
@@ -366,11 +369,6 @@ def _draw_car(canvas: pygame.Surface, rect: pygame.Rect, colour: tuple[int, int,
 def _draw_motorcycle(canvas: pygame.Surface, rect: pygame.Rect, colour: tuple[int, int, int]) -> None:
     pygame.draw.ellipse(canvas, colour, rect)
     pygame.draw.ellipse(canvas, OUTLINE_COLOUR, rect, 1)
-
-
-def _lane_of(x_m: float, cfg: ScenarioConfig) -> int:
-    """Lane holding lateral position ``x_m``, clipped to the road (as the kernels count lanes)."""
-    return min(max(int(np.floor(x_m / cfg.lane_width_m)), 0), cfg.n_lanes - 1)
 
 
 def _check_frame_size(width_px: int, height_px: int, road_px: int) -> None:
