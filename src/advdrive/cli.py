@@ -67,14 +67,15 @@ def cmd_evaluate(args: argparse.Namespace) -> int:
 
 def cmd_train(args: argparse.Namespace) -> int:
     from .agents import DQNConfig, train_seeds
-    from .agents.dqn import seed_dirs
+    from .agents.dqn import preset, seed_dirs
 
     seeds = args.seeds if args.seeds is not None else [args.seed]
     hp = DQNConfig.overrides_from(args.hp)
     own = {"agent": "--agent", "episodes": "--episodes", "seed": "--seed or --seeds", "scenario": "--set"}
     for key in sorted(set(hp) & set(own)):
         raise ValueError(f"--hp {key}=...: give it with {own[key]}, not --hp")
-    base = {"agent": args.agent, "episodes": args.episodes, "scenario": ScenarioConfig.from_overrides(args.set), **hp}
+    base = {**preset(args.preset), "agent": args.agent, "episodes": args.episodes,
+            "scenario": ScenarioConfig.from_overrides(args.set), **hp}
     cfgs = [DQNConfig.from_dict({**base, "seed": s}) for s in seeds]
     check_writable(args.out, directory=True)
     run_dirs = seed_dirs(args.out, seeds) if args.seeds is not None else [Path(args.out)]
@@ -103,7 +104,7 @@ def cmd_reproduce(args: argparse.Namespace) -> int:
     check_writable(args.runs, directory=True, option="--runs")
     table = reproduce(full=args.full, seeds=list(range(args.seeds)), out_dir=out, runs_dir=args.runs,
                       workers=args.workers, human_records=args.human, scenario=ScenarioConfig.from_overrides(args.set),
-                      group_size=args.group_size)
+                      group_size=args.group_size, preset_name=args.preset)
     from .experiment import table1_markdown
 
     print(table1_markdown(table))
@@ -141,6 +142,7 @@ def build_parser() -> argparse.ArgumentParser:
     ev.set_defaults(func=cmd_evaluate)
 
     from .agents import AGENTS
+    from .agents.dqn import PRESETS
     from .agents.groups import DEFAULT_GROUP_SIZE
 
     tr = sub.add_parser("train", help="train a DQN agent (resumes when RUN_DIR holds a checkpoint)")
@@ -151,6 +153,8 @@ def build_parser() -> argparse.ArgumentParser:
     which.add_argument("--seeds", type=seed_list, metavar="0-4|0,3,7",
                        help="several seeds stacked in one process, each in RUN_DIR/seed<s>/")
     tr.add_argument("--out", required=True, metavar="RUN_DIR")
+    tr.add_argument("--preset", choices=sorted(PRESETS), default="paper",
+                    help="learner settings: the paper's (default) or the tuned ones (docs/learning.md); --hp on top")
     tr.add_argument("--hp", action="append", default=[], metavar="KEY=VALUE",
                     help="override a DQNConfig field, e.g. --hp batch_size=64 (see docs/agents.md)")
     tr.add_argument("--set", action="append", default=[], metavar="KEY=VALUE", help="override a ScenarioConfig field")
@@ -164,6 +168,8 @@ def build_parser() -> argparse.ArgumentParser:
     rp.add_argument("--out", help="where Table 1 and Figure 2 go (default results/, with --full results/full/)")
     rp.add_argument("--runs", default="runs", help="where training runs live (resumed when rerun)")
     rp.add_argument("--workers", type=positive_int, help="training processes at a time (default: the cores)")
+    rp.add_argument("--preset", choices=sorted(PRESETS), default="paper",
+                    help="learner settings: the paper's (default) or the tuned ones (docs/learning.md)")
     rp.add_argument("--group-size", type=positive_int, default=DEFAULT_GROUP_SIZE,
                     help=f"seeds of an agent stacked in one process, at most (default {DEFAULT_GROUP_SIZE})")
     rp.add_argument("--human", default="results/human/sessions.jsonl", help="recorded human sessions, if any")

@@ -18,7 +18,7 @@ from typing import Any
 
 import numpy as np
 
-from .agents.dqn import AGENTS, DQNConfig
+from .agents.dqn import AGENTS, DQNConfig, preset
 from .agents.groups import DEFAULT_GROUP_SIZE, check_concurrent_memory, seed_groups, train_group
 from .config import ScenarioConfig
 from .curves import learning_curves
@@ -48,13 +48,16 @@ class Budget:
         return cls("full", 10_000, 1_000) if full else cls("quick", 3_000, 500)
 
 
-def run_dir_of(runs_dir: Path, budget: Budget, agent: str, seed: int) -> Path:
-    return Path(runs_dir) / budget.name / f"{agent}-seed{seed}"
+def run_dir_of(runs_dir: Path, budget: Budget, agent: str, seed: int, preset_name: str = "paper") -> Path:
+    """``runs/<budget>/<agent>-seed<S>`` for the paper's preset, ``runs/<budget>-<preset>/...`` otherwise."""
+    folder = budget.name if preset_name == "paper" else f"{budget.name}-{preset_name}"
+    return Path(runs_dir) / folder / f"{agent}-seed{seed}"
 
 
 def train_and_test(agents: list[str], planners: list[str], budget: Budget, seeds: list[int], runs_dir: Path,
                    scenario: ScenarioConfig, workers: int, progress: bool = True,
-                   group_size: int = DEFAULT_GROUP_SIZE) -> tuple[dict[tuple[str, int], Path],
+                   group_size: int = DEFAULT_GROUP_SIZE,
+                   preset_name: str = "paper") -> tuple[dict[tuple[str, int], Path],
                                                                   dict[str, list[EvaluationResult]]]:
     """Train every (agent, seed) and test it, and test every planner, as jobs of the sweep's local
     backend, ``workers`` processes at a time (one core each). The seeds of an agent train stacked in
@@ -64,8 +67,9 @@ def train_and_test(agents: list[str], planners: list[str], budget: Budget, seeds
     from .sweep.backends import JobFailure, LocalBackend, TrainingProgress
 
     keys = [(a, s) for a in agents for s in seeds]
-    run_dirs = {k: run_dir_of(runs_dir, budget, *k) for k in keys}
-    cfgs = {k: DQNConfig(agent=k[0], seed=k[1], episodes=budget.train_episodes, scenario=scenario) for k in keys}
+    run_dirs = {k: run_dir_of(runs_dir, budget, *k, preset_name) for k in keys}
+    cfgs = {k: DQNConfig(**preset(preset_name), agent=k[0], seed=k[1], episodes=budget.train_episodes,
+                         scenario=scenario) for k in keys}
     groups = seed_groups([a for a, _ in keys], group_size)
     if groups:
         check_concurrent_memory(cfgs[keys[0]], groups, workers)
@@ -251,8 +255,10 @@ def curves_csv(curves: list[dict[str, Any]]) -> str:
 def reproduce(*, full: bool = False, seeds: list[int] | None = None, out_dir: str | Path = "results",
               runs_dir: str | Path = "runs", workers: int | None = None, budget: Budget | None = None,
               human_records: str | Path | None = None, scenario: ScenarioConfig | None = None,
-              progress: bool = True, group_size: int = DEFAULT_GROUP_SIZE) -> dict[str, Any]:
-    """Train the three agents, test them and P1-P3, write Table 1 and Figure 2 under ``out_dir``."""
+              progress: bool = True, group_size: int = DEFAULT_GROUP_SIZE,
+              preset_name: str = "paper") -> dict[str, Any]:
+    """Train the three agents (with the learner preset ``preset_name``), test them and P1-P3, write
+    Table 1 and Figure 2 under ``out_dir``."""
     started = time.monotonic()
     budget = budget or Budget.named(full)
     seeds = seeds or [0]
@@ -261,10 +267,11 @@ def reproduce(*, full: bool = False, seeds: list[int] | None = None, out_dir: st
     n_jobs = len(seed_groups([a for a in AGENTS for _ in seeds], group_size)) + len(PLANNER_METHODS)
     workers = workers or min(n_jobs, os.cpu_count() or 1)
     run_dirs, evals = train_and_test(list(AGENTS), list(PLANNER_METHODS), budget, seeds, Path(runs_dir), scenario,
-                                     workers, progress, group_size)
+                                     workers, progress, group_size, preset_name)
     human = _human_row(human_records)
     table = table1(evals, human, budget)
     table["seeds"] = len(seeds)
+    table["preset"] = {"name": preset_name, "overrides": preset(preset_name)}
     table["wall_s"] = {"train_and_test": time.monotonic() - started}
     curves = learning_curves(run_dirs)
     out_dir.mkdir(parents=True, exist_ok=True)

@@ -50,6 +50,21 @@ TRAIN_SEED_BASE = 1_000_000  # training env seeds start here: far from the test 
 __all__ = ["ACTION_NAMES", "AGENTS", "DQNConfig", "Trainer", "train", "train_seeds"]
 
 
+# Named sets of DQNConfig overrides (``--preset``). "paper" is the paper's preset (the defaults). "tuned" is,
+# for now, the candidate combination under test in the learner ablation (its "combo" arm), not yet a choice
+# the ablation has made: see docs/learning.md for what the validation runs show of it.
+PRESETS: dict[str, dict[str, Any]] = {
+    "paper": {},
+    "tuned": {"decision_interval": 4, "double_dqn": True, "dueling": True, "n_step": 3},
+}
+
+
+def preset(name: str) -> dict[str, Any]:
+    if name not in PRESETS:
+        raise ValueError(f"unknown preset {name!r}; choose from {sorted(PRESETS)}")
+    return dict(PRESETS[name])
+
+
 @dataclass(frozen=True)
 class DQNConfig:
     """Every number that decides training. Defaults: the paper's where it gives one (marked

@@ -38,6 +38,8 @@ def register(subparsers) -> None:
     sw.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
                     help="override a ScenarioConfig field for every job (the adversary probability comes from "
                     "--adversary-prob)")
+    sw.add_argument("--preset", choices=["paper", "tuned"], default="paper",
+                    help="learner settings of every learning job: the paper's (default) or the tuned ones; --hp on top")
     sw.add_argument("--hp", action="append", default=[], metavar="KEY=VALUE",
                     help="override a DQNConfig field for every learning job, e.g. --hp batch_size=64")
     sw.add_argument("--group-size", type=positive_int, default=DEFAULT_GROUP_SIZE,
@@ -51,7 +53,7 @@ def register(subparsers) -> None:
 
 
 def cmd_sweep(args: argparse.Namespace) -> int:
-    from ..agents.dqn import DQNConfig
+    from ..agents.dqn import DQNConfig, preset
     from ..config import ScenarioConfig
     from .backends import make_backend
     from .jobs import make_specs
@@ -64,7 +66,8 @@ def cmd_sweep(args: argparse.Namespace) -> int:
     # every spec is validated before a backend starts
     specs = make_specs(_names(args.methods), list(range(args.seeds)), _probs(args.adversary_prob),
                        train_episodes=args.episodes, test_episodes=args.test_episodes, scenario=scenario,
-                       dqn=DQNConfig.overrides_from(args.hp), curve_block=args.curve_block, split=args.split)
+                       dqn={**preset(args.preset), **DQNConfig.overrides_from(args.hp)}, curve_block=args.curve_block,
+                       split=args.split)
     out = Path(args.out)
     check_writable(out, directory=True)
     finished = finished_jobs(out.resolve(), specs)  # refuses results of other settings before Ray starts
