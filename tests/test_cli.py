@@ -105,3 +105,18 @@ def test_train_seeds_writes_a_usable_run_directory_per_seed(tmp_path, capsys):
     assert "p1" in capsys.readouterr().out
     with pytest.raises(SystemExit):  # --seed and --seeds are one or the other
         main(["train", "--agent", "primitive", "--seed", "1", "--seeds", "0-1", "--out", str(out)])
+
+
+def test_train_preset_tuned_sets_the_learner_options_and_hp_goes_on_top(tmp_path):
+    from advdrive.agents.dqn import PRESETS
+
+    out = tmp_path / "run"
+    assert main(["train", "--agent", "primitive", "--preset", "tuned", "--episodes", "3", "--out", str(out),
+                 "--hp", "buffer_size=1000", "--hp", "learning_starts=50", "--hp", "n_step=2",
+                 "--set", "max_steps=200"]) == 0
+    saved = json.loads((out / "config.json").read_text())
+    assert {k: saved[k] for k in PRESETS["tuned"] if k != "n_step"} == {k: v for k, v in PRESETS["tuned"].items()
+                                                                         if k != "n_step"}
+    assert saved["n_step"] == 2  # --hp wins over the preset
+    with pytest.raises(SystemExit):
+        main(["train", "--agent", "primitive", "--preset", "fast", "--out", str(tmp_path / "x")])

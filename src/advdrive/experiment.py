@@ -181,7 +181,7 @@ def table1_markdown(table: dict[str, Any]) -> str:
         lines.append(f"| {method} | {cell(row['collision'])} ({paper['collision']}) "
                      f"| {cell(row['success'])} ({paper['success']}) | {cell(row['speed'])} ({paper['speed']}) "
                      f"| {cell(row['safety'])} | {cell(row['timeout'])} | {row['episodes']:,} | {shares} |")
-    seeded = {m: r for m, r in table["methods"].items() if r.get("seeds", 1) > 1}
+    seeded = {m: r for m, r in table["methods"].items() if "over_seeds" in r and r["seeds"] > 1}
     if seeded:
         lines += ["", "Over training seeds: mean [95% bootstrap interval over seeds] (IQM); one value per seed, "
                   "each from its own test episodes.", "",
