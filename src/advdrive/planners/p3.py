@@ -431,10 +431,15 @@ def _committed_ok(x0, x_target, r0, s, v, d, prm, idx, cnt):
 
 
 @njit(cache=True, error_model="numpy")
-def _search(ego, d, prm, r0, s, v, lab, first, node_memo, lead_b, bound, everyone,
-            hard, n_hard, risk, n_risk, sw, sw_lo, sw_hi, n_sw, mid, n_mid):
+def _search(ego, d, prm, r0, s, v, labels, lead_b, bound, everyone, per_lane):
     """Dijkstra over (lane, station) for one profile (trajectory s, v): (score, first edge).
-    Vehicles ahead may brake at ``lead_b``. Gives up (INF) once no goal can come before ``bound``."""
+    Vehicles ahead may brake at ``lead_b``. Gives up (INF) once no goal can come before ``bound``.
+
+    ``labels`` = (arrival time, first edge, node verdict: 0 unknown, 1 safe, 2 not) per (lane, station),
+    scratch arrays reused between calls; ``per_lane`` = the vehicles that matter in each lane, as
+    (hard, n_hard, risk, n_risk, sw, sw_lo, sw_hi, n_sw, mid, n_mid) index sets (see ``_derive``)."""
+    lab, first, node_memo = labels
+    hard, n_hard, risk, n_risk, sw, sw_lo, sw_hi, n_sw, mid, n_mid = per_lane
     lw = prm[P3_LANE_W]
     n_lanes = int(prm[P3_N_LANES])
     stride, K = int(prm[P3_STRIDE]), int(prm[P3_STATIONS])
@@ -482,41 +487,41 @@ def _search(ego, d, prm, r0, s, v, lab, first, node_memo, lead_b, bound, everyon
                         ok = False
                         break
                 if ok:
-                    fe = FIRST_SWITCH if here == FIRST_NONE else here
-                    kk = k + span
+                    first_edge = FIRST_SWITCH if here == FIRST_NONE else here
+                    k_next = k + span
                     xn = (lane + 1.5) * lw
-                    nn = r0 + kk * stride
+                    n_next = r0 + k_next * stride
                     if lane + 1 == n_lanes - 1:
-                        if _risk(xn, nn, s, v, d, prm, risk[lane + 1], n_risk[lane + 1]) <= level:
-                            return (n_k + lcs) * dt, fe  # the first goal settled is the earliest
+                        if _risk(xn, n_next, s, v, d, prm, risk[lane + 1], n_risk[lane + 1]) <= level:
+                            return (n_k + lcs) * dt, first_edge  # the first goal settled is the earliest
                     else:
-                        if node_memo[lane + 1, kk] == 0:
-                            ok2 = (_clear(xn, nn, s, v, d, prm, lead_b, hard[lane + 1], n_hard[lane + 1])
-                                   and _risk(xn, nn, s, v, d, prm, risk[lane + 1], n_risk[lane + 1]) <= level)
-                            node_memo[lane + 1, kk] = 1 if ok2 else 2
-                        entry = nn * dt
-                        if node_memo[lane + 1, kk] == 1 and (
-                                entry < lab[lane + 1, kk]
-                                or (entry == lab[lane + 1, kk] and fe == FIRST_SWITCH
-                                    and first[lane + 1, kk] != FIRST_SWITCH)):
-                            lab[lane + 1, kk] = entry
-                            first[lane + 1, kk] = fe
-                            reach = max(reach, kk)
+                        if node_memo[lane + 1, k_next] == 0:
+                            node_safe = (_clear(xn, n_next, s, v, d, prm, lead_b, hard[lane + 1], n_hard[lane + 1])
+                                   and _risk(xn, n_next, s, v, d, prm, risk[lane + 1], n_risk[lane + 1]) <= level)
+                            node_memo[lane + 1, k_next] = 1 if node_safe else 2
+                        entry = n_next * dt
+                        if node_memo[lane + 1, k_next] == 1 and (
+                                entry < lab[lane + 1, k_next]
+                                or (entry == lab[lane + 1, k_next] and first_edge == FIRST_SWITCH
+                                    and first[lane + 1, k_next] != FIRST_SWITCH)):
+                            lab[lane + 1, k_next] = entry
+                            first[lane + 1, k_next] = first_edge
+                            reach = max(reach, k_next)
             # forward: one station in the lane
             if k < K:
                 if node_memo[lane, k + 1] == 0:
                     xc = (lane + 0.5) * lw
-                    nn = n_k + stride
-                    ok3 = (_clear(xc, nn, s, v, d, prm, lead_b, hard[lane], n_hard[lane])
-                           and _risk(xc, nn, s, v, d, prm, risk[lane], n_risk[lane]) <= level)
-                    node_memo[lane, k + 1] = 1 if ok3 else 2
+                    n_next = n_k + stride
+                    node_safe = (_clear(xc, n_next, s, v, d, prm, lead_b, hard[lane], n_hard[lane])
+                           and _risk(xc, n_next, s, v, d, prm, risk[lane], n_risk[lane]) <= level)
+                    node_memo[lane, k + 1] = 1 if node_safe else 2
                 if node_memo[lane, k + 1] == 1:
-                    fe = FIRST_FORWARD if here == FIRST_NONE else here
+                    first_edge = FIRST_FORWARD if here == FIRST_NONE else here
                     entry = lab[lane, k]
-                    if entry < lab[lane, k + 1] or (entry == lab[lane, k + 1] and fe == FIRST_SWITCH
+                    if entry < lab[lane, k + 1] or (entry == lab[lane, k + 1] and first_edge == FIRST_SWITCH
                                                     and first[lane, k + 1] != FIRST_SWITCH):
                         lab[lane, k + 1] = entry
-                        first[lane, k + 1] = fe
+                        first[lane, k + 1] = first_edge
                         reach = max(reach, k + 1)
     # no goal within the horizon: furthest right lane survived to the end, earliest entry
     for lane in range(n_lanes - 2, l0 - 1, -1):
@@ -579,6 +584,8 @@ def plan_one(ego, veh, prm, prof):
     lab = np.empty((n_lanes, K + 1))
     first = np.empty((n_lanes, K + 1), dtype=np.int64)
     node_memo = np.empty((n_lanes, K + 1), dtype=np.int8)
+    labels = (lab, first, node_memo)
+    per_lane = (hard, n_hard, risk, n_risk, sw, sw_lo, sw_hi, n_sw, mid, n_mid)
     fastest = (r0 + (n_lanes - 1 - l0) * lcs) * dt  # no route can reach the goal sooner
     best, best_first, best_p = INF, FIRST_NONE, -1
     tiers = 2 if prm[P3_LEAD_BRAKE] > 0.0 else 1
@@ -594,11 +601,10 @@ def plan_one(ego, veh, prm, prof):
                 continue  # e.g. accelerating at the speed limit: an earlier profile scored it already
             # a later profile must arrive strictly sooner (or as soon, by switching now)
             bound = best + (0.5 if best_first != FIRST_SWITCH else -0.5) * dt if best < 1000.0 else INF
-            score, fe = _search(ego, d, prm, r0, s, v, lab, first, node_memo, lead_b, bound, everyone,
-                                hard, n_hard, risk, n_risk, sw, sw_lo, sw_hi, n_sw, mid, n_mid)
-            if score < best or (score == best and score < INF and fe == FIRST_SWITCH
+            score, first_edge = _search(ego, d, prm, r0, s, v, labels, lead_b, bound, everyone, per_lane)
+            if score < best or (score == best and score < INF and first_edge == FIRST_SWITCH
                                 and best_first != FIRST_SWITCH):
-                best, best_first, best_p = score, fe, p
+                best, best_first, best_p = score, first_edge, p
             if best <= fastest + 1e-9:
                 break
         if best_p >= 0:
