@@ -40,7 +40,7 @@ class GreedyAgent:
     def __call__(self, obs: np.ndarray, infos: dict, rng: np.random.Generator | None = None) -> np.ndarray:
         self.last_q = self.q_values(obs)
         chosen = self.last_q.argmax(axis=1).astype(np.int64)
-        interval = getattr(self.cfg, "decision_interval", 1)
+        interval = self.cfg.decision_interval
         if interval > 1 and len(self.last_chosen) == len(chosen):  # decide at episode steps 0, k, 2k, ...
             chosen = np.where(np.asarray(infos["step"]) % interval == 0, chosen, self.last_chosen)
         executed = chosen.copy()
