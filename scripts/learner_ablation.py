@@ -31,6 +31,7 @@ ARMS: dict[str, dict] = {
     "n_step3": {"n_step": 3},
     "polyak": {"target_polyak": 0.005},
     "combo": {"decision_interval": 4, "double_dqn": True, "dueling": True, "n_step": 3},
+    "interval8_nstep3": {"decision_interval": 8, "n_step": 3},
     "batch128": {"batch_size": 128},
     "train_freq1": {"train_frequency": 1},
 }
