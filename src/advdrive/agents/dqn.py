@@ -50,12 +50,12 @@ TRAIN_SEED_BASE = 1_000_000  # training env seeds start here: far from the test 
 __all__ = ["ACTION_NAMES", "AGENTS", "DQNConfig", "Trainer", "train", "train_seeds"]
 
 
-# Named sets of DQNConfig overrides (``--preset``). "paper" is the paper's preset (the defaults). "tuned" is,
-# for now, the candidate combination under test in the learner ablation (its "combo" arm), not yet a choice
-# the ablation has made: see docs/learning.md for what the validation runs show of it.
+# Named sets of DQNConfig overrides (``--preset``). "paper" is the paper's preset (the defaults). "tuned" is
+# provisional: the best combination of the learner ablation so far (validation seeds, 3 seeds, 3,000 training
+# episodes, p = 0; docs/learning.md), not yet confirmed at 10,000 episodes or with adversaries.
 PRESETS: dict[str, dict[str, Any]] = {
     "paper": {},
-    "tuned": {"decision_interval": 4, "double_dqn": True, "dueling": True, "n_step": 3},
+    "tuned": {"decision_interval": 8, "n_step": 3},
 }
 
 
