@@ -124,7 +124,8 @@ def main() -> None:
     result = classify(policy, config, args.episodes, args.seed)
     print(f"{args.policy}: {result['outcomes']} over {result['episodes']} episodes")
     for row in result["causes"]:
-        print(f"  {row['outcome']:9s} {row['cause']:34s} {row['count']:5d}  ({row['percent_of_episodes']:.1f}% of episodes)")
+        share = row["percent_of_episodes"]
+        print(f"  {row['outcome']:9s} {row['cause']:34s} {row['count']:5d}  ({share:.1f}% of episodes)")
     if args.out:
         write_text_atomic(Path(args.out), json.dumps({"policy": args.policy, "checkpoint": args.checkpoint,
                                                       "seed": args.seed, **result}, indent=1))

@@ -98,7 +98,7 @@ def main() -> None:
                                 [float(p) for p in args.probs.split(",")], train_episodes=args.episodes,
                                 test_episodes=args.test_episodes, dqn=ARMS[arm], split="validation")
                 for arm in arms}
-    for i, arm in enumerate(arms):
+    for arm in arms:
         started = time.monotonic()
         report = run_sweep(specs_of[arm], runs / arm, LocalBackend(args.workers), progress=False)
         print(f"{arm}: {len(report.ran)} ran, {len(report.skipped)} finished before, {len(report.failed)} failed "

@@ -36,7 +36,8 @@ def run(run_dir: str, episodes: int, seed: int, num_envs: int = 32) -> dict:
         actions = agent(obs, infos, rng)
         obs, rewards, term, trunc, infos = env.step(actions)
         for i in np.nonzero(~starting)[0]:
-            current[i].append((agent.last_q[i].copy(), int(agent.last_chosen[i]), float(rewards[i]), bool(switching[i])))
+            step = (agent.last_q[i].copy(), int(agent.last_chosen[i]), float(rewards[i]), bool(switching[i]))
+            current[i].append(step)
             if term[i] or trunc[i]:
                 finished.append((str(infos["outcome"][i]), current[i]))
                 current[i] = []
