@@ -311,7 +311,7 @@ class ReplayBuffer:
     """
 
     def __init__(self, buffer_size: int, num_envs: int, obs_size: int):
-        self.rows = max(2, math.ceil(buffer_size / num_envs) + 1)
+        self.rows = self.rows_for(buffer_size, num_envs)
         self.obs = np.zeros((self.rows, num_envs, obs_size), dtype=np.float32)  # pages committed as filled
         self.actions = np.zeros((self.rows, num_envs), dtype=np.int64)
         self.rewards = np.zeros((self.rows, num_envs), dtype=np.float32)
@@ -321,10 +321,13 @@ class ReplayBuffer:
         self.filled = 1  # rows holding data
 
     @staticmethod
+    def rows_for(buffer_size: int, num_envs: int) -> int:
+        return max(2, math.ceil(buffer_size / num_envs) + 1)
+
+    @staticmethod
     def bytes_needed(buffer_size: int, num_envs: int, obs_size: int) -> int:
         """Memory of a full buffer: a grid, an action, a reward and two flags per transition."""
-        rows = max(2, math.ceil(buffer_size / num_envs) + 1)
-        return rows * num_envs * (4 * obs_size + 8 + 4 + 2)
+        return ReplayBuffer.rows_for(buffer_size, num_envs) * num_envs * (4 * obs_size + 8 + 4 + 2)
 
     def start(self, obs: np.ndarray) -> None:
         self.obs[self.pos] = obs
@@ -526,7 +529,7 @@ class Trainer:
                  on_progress: Callable[[dict[str, float]], None] | None = None):
         _check_group(cfgs)
         self.cfg = cfg = cfgs[0]  # the shared settings (seed aside)
-        self.retired: list[Learner] = []  # every learner run() started with, finished or not
+        self.started: list[Learner] = []  # every learner run() started with, finished or not
         self.progress, self.on_progress = progress, on_progress
         torch.set_num_threads(cfg.torch_threads)
         for d in run_dirs:
@@ -570,7 +573,7 @@ class Trainer:
     # -- the loop -------------------------------------------------------------------------
     def run(self) -> list[list[dict[str, Any]]]:
         """Train every learner to its episode budget; returns their episode logs."""
-        learners = self.retired = list(self.learners)  # the stack shrinks as learners finish
+        learners = self.started = list(self.learners)  # the stack shrinks as learners finish
         for learner in learners:
             checkpoint.write_log_csv(learner.run_dir, learner.log)
             learner.writer = _tensorboard(learner.run_dir, len(learner.log))
@@ -929,7 +932,7 @@ def train_seeds(cfgs: Sequence[DQNConfig], run_dirs: Sequence[str | Path], *, pr
         for k, log in zip(members, trainer.run(), strict=True):
             logs[k] = log
             logged[k] = len(log)
-        steps_before += Trainer.total_env_steps(trainer.retired)
+        steps_before += Trainer.total_env_steps(trainer.started)
     if on_progress is not None:
         on_progress({"episodes": sum(logged), "env_steps": steps_before, "steps_s": 0.0})
     return [logs[k] for k in range(len(cfgs))]
