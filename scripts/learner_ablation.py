@@ -34,6 +34,12 @@ ARMS: dict[str, dict] = {
     "interval8_nstep3": {"decision_interval": 8, "n_step": 3},
     "batch128": {"batch_size": 128},
     "train_freq1": {"train_frequency": 1},
+    # the discount: gamma is per decision, so interval 8 also stretches the horizon 8x in seconds;
+    # these arms separate the two (0.99 ** (1 / 8) = 0.99874, 0.99 ** 8 = 0.92274)
+    "gamma999": {"gamma": 0.999},
+    "gamma9987": {"gamma": 0.99874},
+    "interval8_gamma923": {"decision_interval": 8, "gamma": 0.92274},
+    "interval8_nstep3_gamma999": {"decision_interval": 8, "n_step": 3, "gamma": 0.999},
 }
 DEFAULT_ARMS = "baseline,interval4,interval8,double,dueling,n_step3,polyak,combo"
 METRICS = ("collision", "success", "safety", "timeout")
