@@ -17,6 +17,7 @@ import json
 import time
 from pathlib import Path
 
+from advdrive.config import ScenarioConfig
 from advdrive.files import write_text_atomic
 from advdrive.sweep import LocalBackend, make_specs, run_sweep
 from advdrive.sweep.stats import describe
@@ -40,9 +41,20 @@ ARMS: dict[str, dict] = {
     "gamma9987": {"gamma": 0.99874},
     "interval8_gamma923": {"decision_interval": 8, "gamma": 0.92274},
     "interval8_nstep3_gamma999": {"decision_interval": 8, "n_step": 3, "gamma": 0.999},
+    # the observation: a second grid channel with each vehicle's lateral direction (the ego's own
+    # lane change is invisible in the speed grid for its first steps)
+    "motion": {"scenario": {"grid_motion_channel": True}},
+    "motion_nstep3": {"n_step": 3, "scenario": {"grid_motion_channel": True}},
+    "motion_interval8_nstep3": {"decision_interval": 8, "n_step": 3, "scenario": {"grid_motion_channel": True}},
 }
 DEFAULT_ARMS = "baseline,interval4,interval8,double,dueling,n_step3,polyak,combo"
 METRICS = ("collision", "success", "safety", "timeout")
+
+
+def arm_options(arm: str) -> dict:
+    """make_specs' ``dqn`` overrides and ``scenario`` of an arm (observation options live in the scenario)."""
+    hp = dict(ARMS[arm])
+    return {"dqn": hp, "scenario": ScenarioConfig(**hp.pop("scenario", {}))}
 
 
 def summarise(runs: Path, arms: list[str]) -> dict:
@@ -102,7 +114,7 @@ def main() -> None:
     runs, out = Path(args.runs), Path(args.out)
     specs_of = {arm: make_specs(args.methods.split(","), list(range(args.seeds)),
                                 [float(p) for p in args.probs.split(",")], train_episodes=args.episodes,
-                                test_episodes=args.test_episodes, dqn=ARMS[arm], split="validation")
+                                test_episodes=args.test_episodes, split="validation", **arm_options(arm))
                 for arm in arms}
     for arm in arms:
         started = time.monotonic()

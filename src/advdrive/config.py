@@ -91,6 +91,9 @@ class ScenarioConfig:
     grid_ahead_m: int = _spec(50, 1, 200, "grid rows ahead of the ego's centre, 1 m each", integer=True)
     show_ego_in_grid: bool = field(default=True, metadata={"doc": "the ego's own cells hold its speed"})
     road_edge_value: float = _spec(1.0, 0.0, 1.0, "value of cells in lanes beyond the road edge")
+    grid_motion_channel: bool = field(default=False, metadata={
+        "doc": "a second grid channel: +1 (-1) where a vehicle changing lane to the right (left) "
+               "overlaps, the ego included; the grid becomes (2, grid_lanes, rows)"})
 
     def __post_init__(self) -> None:
         for f in dataclasses.fields(self):
@@ -178,8 +181,14 @@ class ScenarioConfig:
 
     # ---- derived quantities --------------------------------------------------------------
     @property
-    def grid_shape(self) -> tuple[int, int]:
-        return (self.grid_lanes, self.grid_behind_m + self.grid_ahead_m)
+    def grid_shape(self) -> tuple[int, ...]:
+        """(lanes, rows), or (2, lanes, rows) with the motion channel (speeds first)."""
+        plane = (self.grid_lanes, self.grid_behind_m + self.grid_ahead_m)
+        return (2, *plane) if self.grid_motion_channel else plane
+
+    @property
+    def grid_channels(self) -> int:
+        return 2 if self.grid_motion_channel else 1
 
     @property
     def lane_change_steps(self) -> int:

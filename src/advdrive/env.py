@@ -21,8 +21,10 @@ OBSERVATIONS = ("grid", "flat")  # flat: the grid as a (500,) vector, the DQN's 
 def observation_space(config: ScenarioConfig, observation: str) -> spaces.Box:
     if observation not in OBSERVATIONS:
         raise ValueError(f"observation must be one of {OBSERVATIONS}, got {observation!r}")
-    shape = config.grid_shape if observation == "grid" else (config.grid_shape[0] * config.grid_shape[1],)
-    return spaces.Box(0.0, 1.0, shape, np.float32)
+    low = np.zeros(config.grid_shape, np.float32)
+    if config.grid_motion_channel:
+        low[1] = -1.0  # lane changes to the left
+    return spaces.Box(low if observation == "grid" else low.ravel(), 1.0, dtype=np.float32)
 
 
 class AdversaryLaneChangeEnv(gym.Env):
@@ -34,7 +36,9 @@ class AdversaryLaneChangeEnv(gym.Env):
     is longitudinal, 1 m per cell, ``[0]`` covering 50 to 49 m behind the ego's centre and
     ``[99]`` 49 to 50 m ahead. A cell holds the speed of the (fastest) vehicle whose footprint
     overlaps it divided by the 100 km/h speed limit, 0 when empty; the ego's own cells hold its
-    speed; lanes beyond the road edge hold 1.
+    speed; lanes beyond the road edge hold 1. With ``grid_motion_channel=True`` the grid is
+    ``(2, 5, 100)``: ``[0]`` as above, ``[1]`` +1 (-1) where a vehicle changing lane to the right
+    (left) overlaps, the ego included, else 0 (one frame of speeds cannot show lateral motion).
 
     **Actions** ``Discrete(4)``: 0 accelerate (+3 m/s²), 1 no action (keep speed), 2 decelerate
     (-4 m/s²), 3 switch right (one lane at 22.5 m/s laterally, 10 steps; it cannot be

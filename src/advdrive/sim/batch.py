@@ -141,9 +141,11 @@ class TrafficBatch:
 
     def _outputs(self) -> StepResult:
         if self._buffers is None or self.fresh_outputs:
-            n = self.n_envs
+            n, cfg = self.n_envs, self.config
             self._buffers = (
-                np.empty((n, *self.config.grid_shape), dtype=np.float32),
+                # channels stacked along the lane axis, so the kernels see one 2-D grid per env
+                np.empty((n, cfg.grid_channels * cfg.grid_lanes, cfg.grid_behind_m + cfg.grid_ahead_m),
+                         dtype=np.float32),
                 np.empty((n, N_OUT)),
                 np.empty((n, self.config.n_others), VEHICLE_DTYPE) if self.vehicle_list else None,
             )

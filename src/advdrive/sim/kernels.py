@@ -56,6 +56,8 @@ from .layout import (
     P_EGO_V0,
     P_END_ON_SAFETY,
     P_GRID_BEHIND,
+    P_GRID_LANES,
+    P_GRID_MOTION,
     P_IDM_A,
     P_IDM_B,
     P_IDM_S0,
@@ -414,16 +416,20 @@ def observe_grid(veh, e, p, obs):
     """Occupancy grid obs[e] of shape (grid_lanes, rows): column c is lane ego_lane + c - half,
     row r covers [r - grid_behind_m, r + 1 - grid_behind_m) metres from the ego's centre; a cell
     holds speed / speed_limit of the fastest vehicle whose footprint overlaps it, else 0; lanes
-    beyond the road edge hold road_edge_value."""
+    beyond the road edge hold road_edge_value. With the motion channel, columns grid_lanes + c
+    hold +1 (-1) where a vehicle changing lane right (left) overlaps, else 0."""
     n_lanes = int(p[P_N_LANES])
     lw = p[P_LANE_W]
     grid = obs[e]
-    n_cols, n_rows = grid.shape
+    n_cols, n_rows = int(p[P_GRID_LANES]), grid.shape[1]
+    motion = p[P_GRID_MOTION] != 0.0
     mid = n_cols // 2
     ego_lane = lane_of(veh[e, X, 0], p)
     edge = np.float32(p[P_EDGE_VALUE])
     for c in range(n_cols):
         grid[c, :] = np.float32(0.0) if 0 <= ego_lane + c - mid < n_lanes else edge
+    if motion:
+        grid[n_cols:, :] = np.float32(0.0)
     behind = p[P_GRID_BEHIND]
     for k in range(0 if p[P_SHOW_EGO] != 0.0 else 1, veh.shape[2]):
         y, half_l = veh[e, Y, k] + behind, 0.5 * veh[e, LENGTH, k]
@@ -440,6 +446,11 @@ def observe_grid(veh, e, p, obs):
             row = grid[c]
             for r in range(r0, r1):
                 row[r] = max(row[r], value)  # the fastest vehicle wins a shared cell; branch-free
+        dx = veh[e, X_TARGET, k] - x
+        if motion and dx != 0.0:
+            direction = np.float32(1.0 if dx > 0.0 else -1.0)
+            for c in range(c0, c1 + 1):
+                grid[n_cols + c, r0:r1] = direction
 
 
 @njit(cache=True, inline="always", error_model="numpy")
