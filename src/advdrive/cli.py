@@ -66,8 +66,9 @@ def cmd_evaluate(args: argparse.Namespace) -> int:
 
 
 def cmd_train(args: argparse.Namespace) -> int:
-    from .agents import DQNConfig, train_seeds
+    from .agents import DQNConfig
     from .agents.dqn import preset, seed_dirs
+    from .agents.selection import train_and_select
 
     seeds = args.seeds if args.seeds is not None else [args.seed]
     hp = DQNConfig.overrides_from(args.hp)
@@ -81,7 +82,7 @@ def cmd_train(args: argparse.Namespace) -> int:
     run_dirs = seed_dirs(args.out, seeds) if args.seeds is not None else [Path(args.out)]
     started = time.perf_counter()
     try:
-        logs = train_seeds(cfgs, run_dirs)
+        logs = train_and_select(cfgs, run_dirs)
     except KeyboardInterrupt as stop:
         print(f"\nadvdrive: {stop or 'interrupted'}", file=sys.stderr)
         return 130
@@ -92,7 +93,8 @@ def cmd_train(args: argparse.Namespace) -> int:
               f"collision {sum(r['outcome'] == 'collision' for r in last) / len(last):.0%}, "
               f"success {sum(r['outcome'] == 'success' for r in last) / len(last):.0%}; {run_dir}")
     where = f"{args.out}/seed<s>/" if args.seeds is not None else f"{args.out}/"
-    print(f"wrote {where}episodes.csv and {where}checkpoint/ ({seconds:.0f} s this call)")
+    chosen = " and selected.safetensors (checkpoint selection)" if cfgs[0].snapshot_every else ""
+    print(f"wrote {where}episodes.csv, {where}checkpoint/{chosen} ({seconds:.0f} s this call)")
     return 0
 
 

@@ -8,6 +8,8 @@ A run directory (one learner, one seed) holds::
     episodes.csv           one row per finished episode, appended as they end
     checkpoint/model.safetensors   Q-network weights + config: all that evaluation needs
     checkpoint/state.safetensors   everything else an exact resume needs, as named arrays
+    snapshots/episode-0001000.safetensors   the weights after 1,000 episodes (with snapshot_every)
+    selected.safetensors   the snapshot checkpoint selection chose, and selection.json: why
 
 A checkpoint is written into a fresh directory that then replaces ``checkpoint/`` by renames;
 if a crash falls between the two renames, ``checkpoint.old/`` is still complete and is used.
@@ -21,6 +23,7 @@ import json
 import os
 import shutil
 import tempfile
+from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
@@ -35,6 +38,7 @@ from ..files import write_text_atomic
 MODEL_FORMAT = "advdrive-dqn-1"  # the model file's layout: an nn.Sequential state dict (unchanged since v1)
 STATE_FORMAT = "advdrive-dqn-state-2"  # one learner's named arrays (2: the stacked trainer)
 MODEL_FILE, STATE_FILE = "model.safetensors", "state.safetensors"
+SNAPSHOTS, SELECTED_FILE, SELECTION_FILE = "snapshots", "selected.safetensors", "selection.json"
 LOG_FIELDS = ("episode", "env", "return", "outcome", "length", "mean_speed_kmh", "planner_fraction",
               "epsilon", "env_steps")
 _LOG_TYPES = {"episode": int, "env": int, "return": float, "outcome": str, "length": int, "mean_speed_kmh": float,
@@ -72,9 +76,11 @@ def _config_of(path: Path, metadata: dict[str, str]) -> dict[str, Any]:
 
 
 def resolve_model_file(checkpoint: str | Path) -> Path:
-    """A run directory, its checkpoint directory, or a model file itself."""
+    """A model file itself, or a run directory: its selected model if checkpoint selection chose one,
+    else its last checkpoint (``RUN_DIR/checkpoint`` names the last weights of any run)."""
     path = Path(checkpoint)
-    for candidate in (path, path / "checkpoint" / MODEL_FILE, path / "checkpoint.old" / MODEL_FILE, path / MODEL_FILE):
+    for candidate in (path, path / SELECTED_FILE, path / "checkpoint" / MODEL_FILE,
+                      path / "checkpoint.old" / MODEL_FILE, path / MODEL_FILE):
         if candidate.is_file():
             return candidate
     raise CheckpointError(f"no checkpoint found at {path} (expected a run directory with checkpoint/{MODEL_FILE}, "
@@ -111,6 +117,28 @@ def save_model(path: Path, tensors: dict[str, torch.Tensor], config: dict[str, A
                metadata={"format": MODEL_FORMAT, "config": json.dumps(config)})
 
 
+def save_model_atomic(path: Path, tensors: dict[str, torch.Tensor], config: dict[str, Any]) -> None:
+    path.parent.mkdir(parents=True, exist_ok=True)
+    tmp = path.with_name(f".{path.name}.tmp")
+    save_model(tmp, tensors, config)
+    os.replace(tmp, path)
+
+
+def save_snapshot(run_dir: Path, episodes: int, tensors: dict[str, torch.Tensor], config: dict[str, Any]) -> None:
+    save_model_atomic(run_dir / SNAPSHOTS / f"episode-{episodes:07d}.safetensors", tensors, config)
+
+
+def snapshots(run_dir: Path) -> list[tuple[int, Path]]:
+    """(training episodes, model file) of each snapshot of a run, in order."""
+    found = []
+    for path in (run_dir / SNAPSHOTS).glob("episode-*.safetensors"):
+        try:
+            found.append((int(path.stem.removeprefix("episode-")), path))
+        except ValueError:
+            continue  # not one of ours
+    return sorted(found)
+
+
 def save_checkpoint(run_dir: Path, model: dict[str, torch.Tensor], arrays: dict[str, np.ndarray],
                     config: dict[str, Any]) -> None:
     """Write ``checkpoint/`` of ``run_dir`` atomically: a fresh directory, then renames."""
@@ -134,17 +162,19 @@ def _state_config(state_dir: Path) -> dict[str, Any]:
     return _config_of(state_dir / STATE_FILE, metadata)
 
 
-def check_run_config(run_dir: Path, wanted: dict[str, Any]) -> None:
+def check_run_config(run_dir: Path, wanted: dict[str, Any],
+                     normal: Callable[[dict[str, Any]], dict[str, Any]] = lambda c: c) -> None:
     """A run directory belongs to one config: resuming with other settings would mix two runs.
 
     The checkpoint's own config is the truth: a rerun whose settings differ from it is refused,
     naming the fields. ``config.json`` (for people) is rewritten from it when missing or stale.
     With no checkpoint there is nothing to mix, and ``config.json`` of a run that failed before
-    its first checkpoint is replaced."""
+    its first checkpoint is replaced. ``normal`` fills in fields added since the checkpoint was
+    written, at their defaults."""
     path = run_dir / "config.json"
     state_dir = state_dir_of(run_dir)
     if state_dir is not None:
-        saved = _state_config(state_dir)
+        saved = normal(_state_config(state_dir))
         diff = sorted(k for k in set(saved) | set(wanted) if saved.get(k) != wanted.get(k))
         if diff:
             details = ", ".join(f"{k}: saved {saved.get(k)!r}, asked {wanted.get(k)!r}" for k in diff)

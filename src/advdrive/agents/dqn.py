@@ -94,6 +94,8 @@ class DQNConfig:
     target_polyak: float = 0.0  # tau of target <- tau * online + (1 - tau) * target per update; 0: hard copies
     n_step: int = 1  # Sutton 1988, Hessel et al. 2018: n-step returns from the replay buffer
     decision_interval: int = 1  # simulator steps per decision (action repeat; an option asks its planner each step)
+    snapshot_every: int = 0  # training episodes between snapshots of the weights for checkpoint selection; 0: none
+    select_episodes: int = 200  # episodes per snapshot on the selection seeds (agents/selection.py)
     scenario: ScenarioConfig = field(default_factory=ScenarioConfig)
 
     def __post_init__(self):
@@ -120,6 +122,8 @@ class DQNConfig:
             "target_polyak": (0.0 <= self.target_polyak <= 1.0, "in [0, 1]"),
             "n_step": (1 <= self.n_step <= 100, "in [1, 100]"),
             "decision_interval": (1 <= self.decision_interval <= 100, "in [1, 100]"),
+            "snapshot_every": (self.snapshot_every >= 0, ">= 0 (0: no snapshots)"),
+            "select_episodes": (self.select_episodes >= 1, ">= 1"),
         }
         for name, (ok, allowed) in checks.items():
             if not ok:
@@ -671,6 +675,10 @@ class Trainer:
                    "epsilon": epsilon_at(len(learner.log), learner.cfg), "env_steps": learner.env_steps}
             learner.log.append(row)
             checkpoint.append_log_row(learner.run_dir, row)
+            every = learner.cfg.snapshot_every
+            if every and len(learner.log) % every == 0:  # a rerun from an earlier checkpoint rewrites it alike
+                checkpoint.save_snapshot(learner.run_dir, len(learner.log), self.model_tensors(row_index // n),
+                                         learner.cfg.to_dict())
             if learner.writer is not None:
                 _write_scalars(learner.writer, row)
             rows.append(row)
@@ -895,7 +903,7 @@ def train_seeds(cfgs: Sequence[DQNConfig], run_dirs: Sequence[str | Path], *, pr
     for cfg, d in zip(cfgs, run_dirs, strict=True):
         d.mkdir(parents=True, exist_ok=True)
         checkpoint.remove_partial_checkpoints(d)
-        checkpoint.check_run_config(d, cfg.to_dict())
+        checkpoint.check_run_config(d, cfg.to_dict(), normal=_normal_config)
     check_memory(cfgs[0], len(cfgs))
     state_dirs = [checkpoint.state_dir_of(d) for d in run_dirs]
     logs: dict[int, list[dict[str, Any]]] = {}
@@ -936,6 +944,14 @@ def train_seeds(cfgs: Sequence[DQNConfig], run_dirs: Sequence[str | Path], *, pr
     if on_progress is not None:
         on_progress({"episodes": sum(logged), "env_steps": steps_before, "steps_s": 0.0})
     return [logs[k] for k in range(len(cfgs))]
+
+
+def _normal_config(saved: dict[str, Any]) -> dict[str, Any]:
+    """A saved config as this version writes it: fields added since take their defaults."""
+    try:
+        return DQNConfig.from_dict(saved).to_dict()
+    except (TypeError, ValueError):
+        return saved
 
 
 def train(cfg: DQNConfig, run_dir: str | Path, *, progress: bool = True) -> list[dict[str, Any]]:

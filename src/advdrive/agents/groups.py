@@ -10,7 +10,8 @@ import math
 from collections.abc import Callable, Sequence
 from pathlib import Path
 
-from .dqn import DQNConfig, check_memory, train_seeds
+from .dqn import DQNConfig, check_memory
+from .selection import train_and_select
 
 # Learners per process: BENCHMARKS.md (stacked training) shows the update's cost per learner falling
 # until about 8 learners and flat after; more learners per group only lengthen the longest job.
@@ -42,6 +43,6 @@ def check_concurrent_memory(cfg: DQNConfig, groups: Sequence[Sequence[int]], wor
 def train_group(cfg_dicts: list[dict], run_dirs: list[str],
                 report: Callable[[dict], None] | None = None) -> list[str]:
     """A backend job: train the group's learners stacked in this process (resuming each run)."""
-    train_seeds([DQNConfig.from_dict(d) for d in cfg_dicts], [Path(d) for d in run_dirs], progress=False,
-                on_progress=report)
+    train_and_select([DQNConfig.from_dict(d) for d in cfg_dicts], [Path(d) for d in run_dirs], progress=False,
+                     on_progress=report)
     return run_dirs

@@ -79,10 +79,13 @@ class JobSpec:
 
     def to_dict(self) -> dict[str, Any]:
         """JSON-normal (tuples become lists), so a spec read back from a result file compares equal.
-        The default split is left out, so results written before splits existed stay valid."""
+        The default split is left out, so results written before splits existed stay valid; the
+        scenario has every field (a field added later compares at its default)."""
         d = json.loads(json.dumps(asdict(self)))
         if d["split"] == "test":
             del d["split"]
+        if d["scenario"]:
+            d["scenario"] = json.loads(json.dumps(ScenarioConfig.from_dict(d["scenario"]).to_dict()))
         return d
 
     @classmethod
@@ -144,12 +147,13 @@ def run_group(specs: list[dict[str, Any]], run_dirs: list[str],
 
     The results go back to the caller, which writes them: on a cluster without shared storage the
     driver still gets every result."""
-    from ..agents.dqn import train_seeds
+    from ..agents.selection import train_and_select
 
     jobs = [JobSpec.from_dict(s) for s in specs]
     started = time.monotonic()
     if jobs[0].learns:
-        train_seeds([j.dqn_config() for j in jobs], [Path(d) for d in run_dirs], progress=False, on_progress=report)
+        train_and_select([j.dqn_config() for j in jobs], [Path(d) for d in run_dirs], progress=False,
+                         on_progress=report)
     trained = time.monotonic()
     results = []
     for job, run_dir in zip(jobs, run_dirs, strict=True):

@@ -57,6 +57,14 @@ def read_result(out: Path, spec: JobSpec) -> dict[str, Any] | None:
     return result if isinstance(result, dict) else None
 
 
+def _normal(saved: Any) -> Any:
+    """A saved spec as this version writes it (fields added since take their defaults)."""
+    try:
+        return JobSpec.from_dict(saved).to_dict()
+    except (TypeError, ValueError):
+        return saved
+
+
 def finished_jobs(out: Path, specs: Sequence[JobSpec]) -> set[str]:
     """The ids of jobs with a result. A result made with other settings under the same id would be
     silently reused: that is refused instead."""
@@ -66,8 +74,8 @@ def finished_jobs(out: Path, specs: Sequence[JobSpec]) -> set[str]:
         if result is None:
             continue
         finished.add(spec.id)
-        if result.get("spec") != spec.to_dict():
-            saved, asked = result.get("spec") or {}, spec.to_dict()
+        if _normal(result.get("spec")) != spec.to_dict():
+            saved, asked = _normal(result.get("spec")) or {}, spec.to_dict()
             diff = ", ".join(k for k in sorted(set(saved) | set(asked)) if saved.get(k) != asked.get(k))
             raise ValueError(f"{out} holds a result of {spec.id} made with other settings ({diff}); "
                              f"rerun with the same settings, or choose another --out")

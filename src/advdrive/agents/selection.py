@@ -1,0 +1,77 @@
+"""Checkpoint selection: of a run's snapshots (``DQNConfig.snapshot_every``) and its final weights,
+keep the one that drives best on the **selection seeds**, never on the test seeds.
+
+A DQN's greedy policy moves a lot between nearby checkpoints (docs/learning.md), so the last
+weights are one draw among many; picking among snapshots on held-out episodes is the usual
+remedy (Mnih et al. 2015 kept the best evaluated network). The score is success % minus
+collision %, each on ``select_episodes`` episodes; ties go to the later snapshot. The chosen
+weights are copied to ``RUN_DIR/selected.safetensors``, which ``evaluate --checkpoint RUN_DIR``,
+``reproduce`` and ``sweep`` then use; ``RUN_DIR/selection.json`` holds every candidate's figures.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import shutil
+from collections.abc import Callable, Sequence
+from pathlib import Path
+from typing import Any
+
+from ..evaluation import run_episodes
+from ..files import write_text_atomic
+from . import checkpoint
+from .dqn import DQNConfig, train_seeds
+from .policy import GreedyAgent
+
+# env seeds 3,000,000 + 1000 x seed + i: apart from training (1,000,000+), validation (2,000,000+)
+# and test (10,000 + 1000 x seed + i) seeds
+SELECTION_SEED = 3_000_000
+
+
+def selection_seed(cfg: DQNConfig) -> int:
+    return SELECTION_SEED + 1000 * cfg.seed
+
+
+def candidates(run_dir: Path, cfg: DQNConfig) -> list[tuple[int, Path]]:
+    """The snapshots, and the final weights when no snapshot was taken at the last episode."""
+    found = checkpoint.snapshots(run_dir)
+    if not found or found[-1][0] != cfg.episodes:
+        found.append((cfg.episodes, checkpoint.resolve_model_file(run_dir / "checkpoint")))
+    return found
+
+
+def select_checkpoint(run_dir: str | Path, cfg: DQNConfig) -> dict[str, Any]:
+    """Score every candidate of a finished run on the selection seeds and keep the best (resumes:
+    a run with its ``selection.json`` is left as it is)."""
+    run_dir = Path(run_dir)
+    done = run_dir / checkpoint.SELECTION_FILE
+    if done.is_file() and (run_dir / checkpoint.SELECTED_FILE).is_file():
+        return json.loads(done.read_text())
+    rows = []
+    for episodes, path in candidates(run_dir, cfg):
+        agent = GreedyAgent.from_checkpoint(path, expect_agent=cfg.agent)
+        result = run_episodes(agent, cfg.select_episodes, seed=selection_seed(cfg),
+                              num_envs=min(64, cfg.select_episodes), config=cfg.scenario,
+                              policy_name=cfg.agent, progress=False)
+        collision, success = (100 * result.rates[k].rate for k in ("collision", "success"))
+        rows.append({"episodes": episodes, "file": str(path.relative_to(run_dir)), "collision_pct": collision,
+                     "success_pct": success, "score": success - collision})
+    best = max(rows, key=lambda r: (r["score"], r["episodes"]))
+    tmp = run_dir / f".{checkpoint.SELECTED_FILE}.tmp"
+    shutil.copyfile(run_dir / best["file"], tmp)
+    os.replace(tmp, run_dir / checkpoint.SELECTED_FILE)
+    summary = {"selected": best, "candidates": rows, "seed": selection_seed(cfg),
+               "episodes_each": cfg.select_episodes, "score": "success % - collision %"}
+    write_text_atomic(done, json.dumps(summary, indent=2))  # last: it marks the selection as done
+    return summary
+
+
+def train_and_select(cfgs: Sequence[DQNConfig], run_dirs: Sequence[str | Path], *, progress: bool = True,
+                     on_progress: Callable[[dict[str, float]], None] | None = None) -> list[list[dict[str, Any]]]:
+    """:func:`advdrive.agents.dqn.train_seeds`, then checkpoint selection for runs that take snapshots."""
+    logs = train_seeds(cfgs, run_dirs, progress=progress, on_progress=on_progress)
+    for cfg, run_dir in zip(cfgs, run_dirs, strict=True):
+        if cfg.snapshot_every:
+            select_checkpoint(run_dir, cfg)
+    return logs
