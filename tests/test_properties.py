@@ -28,34 +28,39 @@ def configs(draw):
         "spawn_speed_max_kmh": draw(st.floats(vmin, 100.0)),
         "ego_start_speed_kmh": draw(st.floats(0.0, 100.0)),
         "ego_start_lane": draw(st.integers(0, n_lanes - 2)),
+        "grid_motion_channel": draw(st.booleans()),
     }
 
 
 def reference_grid(env, info):
-    """The occupancy grid rebuilt from the ego state and the ego-centric vehicle list."""
+    """The occupancy grid rebuilt from the ego state and the ego-centric vehicle list (with the motion
+    channel: each footprint's lateral direction, the ego's from ``switching``: it only moves right)."""
     cfg = env.unwrapped.config
     sim = env.unwrapped.sim
     ego_x, ego_speed = sim.vehicles[0, X, 0], sim.vehicles[0, SPEED, 0]
     lw, vmax = cfg.lane_width_m, cfg.speed_limit_kmh / 3.6
     ego_lane = info["lane"]
-    grid = np.zeros(cfg.grid_shape, np.float32)
+    grid = np.zeros((cfg.grid_channels, cfg.grid_lanes, cfg.grid_behind_m + cfg.grid_ahead_m), np.float32)
+    speeds, motion = grid[0], grid[-1]
     for c in range(cfg.grid_lanes):
         if not 0 <= ego_lane + c - cfg.grid_lanes // 2 < cfg.n_lanes:
-            grid[c] = cfg.road_edge_value
+            speeds[c] = cfg.road_edge_value
     v = info["vehicles"]
-    footprints = [(ego_x, 0.0, cfg.car_width_m, cfg.car_length_m, ego_speed)] + [
-        (ego_x + v["dx_m"][k], v["dy_m"][k], v["width_m"][k], v["length_m"][k], v["speed_mps"][k])
-        for k in range(len(v["dy_m"])) if v["present"][k]]
-    for x, y, w, length, speed in footprints:
+    footprints = [(ego_x, 0.0, cfg.car_width_m, cfg.car_length_m, ego_speed, float(info["switching"]))] + [
+        (ego_x + v["dx_m"][k], v["dy_m"][k], v["width_m"][k], v["length_m"][k], v["speed_mps"][k],
+         float(np.sign(v["lateral_speed_mps"][k]))) for k in range(len(v["dy_m"])) if v["present"][k]]
+    for x, y, w, length, speed, direction in footprints:
         for lane in range(cfg.n_lanes):
             c = lane - ego_lane + cfg.grid_lanes // 2
             if not (x - w / 2 < (lane + 1) * lw and x + w / 2 > lane * lw) or not 0 <= c < cfg.grid_lanes:
                 continue
-            for r in range(grid.shape[1]):
+            for r in range(speeds.shape[1]):
                 lo = r - cfg.grid_behind_m
                 if y - length / 2 < lo + 1 and y + length / 2 > lo:
-                    grid[c, r] = max(grid[c, r], np.float32(speed / vmax))
-    return grid
+                    speeds[c, r] = max(speeds[c, r], np.float32(speed / vmax))
+                    if cfg.grid_motion_channel and direction != 0.0:
+                        motion[c, r] = direction
+    return grid.reshape(cfg.grid_shape)
 
 
 def overlaps(v, k, j):
@@ -77,7 +82,7 @@ def test_invariants_hold_while_driving(cfg, seed, action_seed):
         assert v["present"].sum() == config.n_others
         assert np.all((v["speed_kmh"] >= 0) & (v["speed_kmh"] <= config.spawn_speed_max_kmh + 1e-9))
         assert 0.0 <= info["speed_kmh"] <= config.speed_limit_kmh
-        assert obs.dtype == np.float32 and obs.min() >= 0.0 and obs.max() <= 1.0
+        assert obs.dtype == np.float32 and env.observation_space.contains(obs)
         assert np.array_equal(obs, reference_grid(env, info))
         assert np.all(v["lane"] >= 0) and np.all(v["lane"] < config.n_lanes)
         previous_dy = v["dy_m"].copy()

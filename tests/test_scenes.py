@@ -183,6 +183,22 @@ def test_grid_marks_both_lanes_of_a_vehicle_changing_lane():
     assert obs[2, 68:72].min() == pytest.approx(0.6) and obs[3, 68:72].min() == pytest.approx(0.6)
 
 
+def test_motion_channel_shows_a_lane_change_from_its_first_step():
+    """The speed grid cannot tell the first steps of the ego's switch from driving straight (its
+    footprint stays in its lane's column for 2 steps); the motion channel marks them at once."""
+    scene = Scene(ego_lane=1, others=(PlacedVehicle(lane=2, dy_m=20.0, speed_kmh=60, target_lane=1),))
+    env, obs, _ = start(scene, grid_motion_channel=True)
+    plain, plain_obs, _ = start(scene)
+    assert obs.shape == (2, 5, 100) and env.observation_space.shape == (2, 5, 100)
+    expected = np.zeros((5, 100), np.float32)
+    expected[3, 68:72] = -1.0  # the car 18..22 m ahead in the next lane is moving left
+    assert np.array_equal(obs[1], expected) and np.array_equal(obs[0], plain_obs)
+    obs, *_ = env.step(SWITCH_RIGHT)
+    plain_obs, *_ = plain.step(SWITCH_RIGHT)
+    assert np.array_equal(obs[0], plain_obs)
+    assert np.all(obs[1, 2, 48:52] == 1.0) and np.all(obs[1, 3, 48:52] == 0.0)  # the ego, still in its column
+
+
 def test_scene_validation():
     env = quiet_env()
     with pytest.raises(ValueError, match=r"others\[0\].lane must be in \[0, 3\]"):
