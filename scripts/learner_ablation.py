@@ -46,6 +46,11 @@ ARMS: dict[str, dict] = {
     "motion": {"scenario": {"grid_motion_channel": True}},
     "motion_nstep3": {"n_step": 3, "scenario": {"grid_motion_channel": True}},
     "motion_interval8_nstep3": {"decision_interval": 8, "n_step": 3, "scenario": {"grid_motion_channel": True}},
+    # checkpoint selection: a snapshot every 250 episodes, the best on the selection seeds is tested
+    "select": {"snapshot_every": 250},
+    # the lane-change duration: 20 and 40 simulator steps instead of 10 (ego and adversaries alike)
+    "lateral20": {"scenario": {"lateral_speed_mps": 11.25}},
+    "lateral40": {"scenario": {"lateral_speed_mps": 5.625}},
 }
 DEFAULT_ARMS = "baseline,interval4,interval8,double,dueling,n_step3,polyak,combo"
 METRICS = ("collision", "success", "safety", "timeout")
