@@ -48,15 +48,16 @@ def _assert_same_run(a, b, exact=True):
             torch.testing.assert_close(wa[k], wb[k], atol=1e-6, rtol=0)
 
 
-@pytest.mark.parametrize("agent", ["primitive", "ours-p1"])
-def test_killed_run_resumes_to_the_same_weights_and_log(tmp_path, agent):
-    cfg = DQNConfig(agent=agent, seed=3, **SMALL)
+@pytest.mark.parametrize(("agent", "options"), [("primitive", {}), ("ours-p1", {}),
+                                                 ("primitive", {"prioritized_replay": True, "n_step": 3})])
+def test_killed_run_resumes_to_the_same_weights_and_log(tmp_path, agent, options):
+    cfg = DQNConfig(agent=agent, seed=3, **SMALL, **options)
     train(cfg, tmp_path / "straight", progress=False)
 
     resumed = tmp_path / "resumed"
     _kill_part_way(f"from advdrive.agents import DQNConfig, train; "
-                   f"train(DQNConfig(agent={agent!r}, seed=3, **{SMALL!r}), {str(resumed)!r}, progress=False)",
-                   [resumed])
+                   f"train(DQNConfig(agent={agent!r}, seed=3, **{SMALL!r}, **{options!r}), {str(resumed)!r}, "
+                   "progress=False)", [resumed])
     killed_rows = len(read_log(resumed)) if (resumed / "episodes.csv").exists() else 0
     assert 0 < killed_rows < cfg.episodes, "the kill must land part way"
     train(cfg, resumed, progress=False)

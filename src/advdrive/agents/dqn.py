@@ -43,6 +43,7 @@ from ..planners import make_planner
 from ..sim.layout import ACTION_NAMES, N_ACTIONS, OUTCOME_NAMES
 from . import checkpoint
 from .checkpoint import read_log  # noqa: F401  (re-exported: the log of a run)
+from .priorities import SumTree
 
 # agent name -> the planners it has as single-step options, in action order (4, 5, ...)
 AGENTS: dict[str, tuple[str, ...]] = {"primitive": (), "ours-p1": ("p1",), "ours-p3": ("p3",)}
@@ -94,6 +95,9 @@ class DQNConfig:
     target_polyak: float = 0.0  # tau of target <- tau * online + (1 - tau) * target per update; 0: hard copies
     n_step: int = 1  # Sutton 1988, Hessel et al. 2018: n-step returns from the replay buffer
     decision_interval: int = 1  # simulator steps per decision (action repeat; an option asks its planner each step)
+    prioritized_replay: bool = False  # Schaul et al. 2016: replay in proportion to |TD error| ** priority_alpha
+    priority_alpha: float = 0.6  # Schaul et al.'s proportional variant
+    priority_beta: float = 0.4  # importance-sampling exponent at the start, annealed linearly to 1 at the end
     snapshot_every: int = 0  # training episodes between snapshots of the weights for checkpoint selection; 0: none
     select_episodes: int = 200  # episodes per snapshot on the selection seeds (agents/selection.py)
     scenario: ScenarioConfig = field(default_factory=ScenarioConfig)
@@ -122,6 +126,8 @@ class DQNConfig:
             "target_polyak": (0.0 <= self.target_polyak <= 1.0, "in [0, 1]"),
             "n_step": (1 <= self.n_step <= 100, "in [1, 100]"),
             "decision_interval": (1 <= self.decision_interval <= 100, "in [1, 100]"),
+            "priority_alpha": (0.0 <= self.priority_alpha <= 1.0, "in [0, 1]"),
+            "priority_beta": (0.0 <= self.priority_beta <= 1.0, "in [0, 1]"),
             "snapshot_every": (self.snapshot_every >= 0, ">= 0 (0: no snapshots)"),
             "select_episodes": (self.select_episodes >= 1, ">= 1"),
         }
@@ -314,8 +320,9 @@ class ReplayBuffer:
     ``optimize_memory_usage``). Capacity is ``buffer_size`` transitions, rounded up to whole rows.
     """
 
-    def __init__(self, buffer_size: int, num_envs: int, obs_size: int):
+    def __init__(self, buffer_size: int, num_envs: int, obs_size: int, prioritized: bool = False):
         self.rows = self.rows_for(buffer_size, num_envs)
+        self.priorities = SumTree(self.rows * num_envs) if prioritized else None  # leaf row * num_envs + env
         self.obs = np.zeros((self.rows, num_envs, obs_size), dtype=np.float32)  # pages committed as filled
         self.actions = np.zeros((self.rows, num_envs), dtype=np.int64)
         self.rewards = np.zeros((self.rows, num_envs), dtype=np.float32)
@@ -329,9 +336,11 @@ class ReplayBuffer:
         return max(2, math.ceil(buffer_size / num_envs) + 1)
 
     @staticmethod
-    def bytes_needed(buffer_size: int, num_envs: int, obs_size: int) -> int:
-        """Memory of a full buffer: a grid, an action, a reward and two flags per transition."""
-        return ReplayBuffer.rows_for(buffer_size, num_envs) * num_envs * (4 * obs_size + 8 + 4 + 2)
+    def bytes_needed(buffer_size: int, num_envs: int, obs_size: int, prioritized: bool = False) -> int:
+        """Memory of a full buffer: a grid, an action, a reward and two flags per transition (and
+        with priorities, a sum tree of at most 4 doubles per transition)."""
+        each = 4 * obs_size + 8 + 4 + 2 + (32 if prioritized else 0)
+        return ReplayBuffer.rows_for(buffer_size, num_envs) * num_envs * each
 
     def start(self, obs: np.ndarray) -> None:
         self.obs[self.pos] = obs
@@ -343,6 +352,11 @@ class ReplayBuffer:
         self.filled = min(self.filled + 1, self.rows)
         self.obs[self.pos] = next_obs
         self.valid[self.pos] = False  # no successor yet
+        if self.priorities is not None:  # new transitions first at the highest priority; the head row at 0
+            n = self.obs.shape[1]
+            tree = self.priorities
+            tree.set(np.concatenate([p * n + np.arange(n), self.pos * n + np.arange(n)]),
+                     np.concatenate([np.where(self.valid[p], tree.max_priority, 0.0), np.zeros(n)]))
 
     def __len__(self) -> int:
         return int(self.valid[: self.filled].sum())
@@ -360,6 +374,26 @@ class ReplayBuffer:
             rows[todo], envs[todo] = r, e
             todo = todo[~self.valid[r, e]]
         return rows, envs
+
+    def sample_prioritized(self, batch_size: int, rng: np.random.Generator,
+                           beta: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """(rows, envs, importance weights) of ``batch_size`` transitions drawn in proportion to their
+        priorities, one from each of ``batch_size`` equal slices of the total (Schaul et al.'s
+        stratified draw); weights (N P(i)) ** -beta, scaled so the largest is 1."""
+        tree, n_envs = self.priorities, self.obs.shape[1]
+        total = tree.total
+        index = tree.find((np.arange(batch_size) + rng.random(batch_size)) * (total / batch_size))
+        bad = np.nonzero(tree.values(index) <= 0.0)[0]  # rounding at a slice's edge can land on an empty leaf
+        while bad.size:
+            index[bad] = tree.find(rng.random(bad.size) * total)
+            bad = bad[tree.values(index[bad]) <= 0.0]
+        weights = (len(self) * tree.values(index) / total) ** -beta
+        return index // n_envs, index % n_envs, (weights / weights.max()).astype(np.float32)
+
+    def update_priorities(self, rows: np.ndarray, envs: np.ndarray, td_abs: np.ndarray, alpha: float) -> None:
+        priority = (np.asarray(td_abs, dtype=np.float64) + 1e-6) ** alpha
+        self.priorities.set(rows * self.obs.shape[1] + envs, priority)
+        self.priorities.max_priority = max(self.priorities.max_priority, float(priority.max()))
 
     def n_step(self, rows: np.ndarray, envs: np.ndarray, n: int, gamma: float):
         """Returns of up to ``n`` steps from transitions (rows, envs): (discounted reward sum, ended,
@@ -391,21 +425,33 @@ class ReplayBuffer:
 
     def state_arrays(self) -> dict[str, np.ndarray]:
         n = self.filled
-        return {"replay.obs": self.obs[:n], "replay.actions": self.actions[:n], "replay.rewards": self.rewards[:n],
-                "replay.dones": self.dones[:n], "replay.valid": self.valid[:n],
-                "replay.cursor": np.array([self.pos, self.filled], dtype=np.int64)}
+        arrays = {"replay.obs": self.obs[:n], "replay.actions": self.actions[:n], "replay.rewards": self.rewards[:n],
+                  "replay.dones": self.dones[:n], "replay.valid": self.valid[:n],
+                  "replay.cursor": np.array([self.pos, self.filled], dtype=np.int64)}
+        if self.priorities is not None:  # the leaves; the sums are rebuilt on load
+            arrays["replay.priority"] = self.priorities.values(np.arange(n * self.obs.shape[1]))
+            arrays["replay.max_priority"] = np.array([self.priorities.max_priority])
+        return arrays
 
     def load_state_arrays(self, arrays: dict[str, np.ndarray]) -> None:
         self.pos, self.filled = (int(v) for v in arrays["replay.cursor"])
         n = self.filled
         for name in ("obs", "actions", "rewards", "dones", "valid"):
             getattr(self, name)[:n] = arrays[f"replay.{name}"]
+        if self.priorities is not None:
+            self.priorities.load(arrays["replay.priority"])
+            self.priorities.max_priority = float(arrays["replay.max_priority"][0])
 
 
 def sample_stacked(replays: Sequence[ReplayBuffer], rngs: Sequence[np.random.Generator],
-                   batch_size: int, n_step: int = 1, gamma: float = 0.99) -> dict[str, torch.Tensor]:
+                   batch_size: int, n_step: int = 1, gamma: float = 0.99,
+                   betas: Sequence[float] | None = None) -> dict[str, torch.Tensor]:
     """One batch per learner, each from its own buffer with its own generator, as (K, B, ...) tensors.
-    With ``n_step`` > 1 the rewards are n-step returns and ``discounts`` holds each one's gamma^k."""
+    With ``n_step`` > 1 the rewards are n-step returns and ``discounts`` holds each one's gamma^k.
+    With ``betas`` (prioritised buffers) the draw follows the priorities, and ``weights``, ``rows``
+    and ``envs`` say how to weigh each transition and where to put its new priority."""
+    if betas is not None:
+        return _sample_prioritized(replays, rngs, batch_size, n_step, gamma, betas)
     if n_step > 1:
         return _sample_n_step(replays, rngs, batch_size, n_step, gamma)
     k, obs_size = len(replays), replays[0].obs.shape[2]
@@ -423,19 +469,36 @@ def sample_stacked(replays: Sequence[ReplayBuffer], rngs: Sequence[np.random.Gen
             "dones": torch.from_numpy(dones), "next_obs": torch.from_numpy(next_obs)}
 
 
-def _sample_n_step(replays, rngs, batch_size, n_step, gamma) -> dict[str, torch.Tensor]:
+def _sample_n_step(replays, rngs, batch_size, n_step, gamma, draws=None) -> dict[str, torch.Tensor]:
+    """``draws``: each learner's (rows, envs) when already drawn (prioritised), else uniform draws."""
     k, obs_size = len(replays), replays[0].obs.shape[2]
     out = {"obs": np.empty((k, batch_size, obs_size), dtype=np.float32),
            "next_obs": np.empty((k, batch_size, obs_size), dtype=np.float32),
            "actions": np.empty((k, batch_size), dtype=np.int64), "rewards": np.empty((k, batch_size), np.float32),
            "dones": np.empty((k, batch_size), np.float32), "discounts": np.empty((k, batch_size), np.float32)}
     for i, (replay, rng) in enumerate(zip(replays, rngs, strict=True)):
-        rows, envs = replay.sample_indices(batch_size, rng)
+        rows, envs = replay.sample_indices(batch_size, rng) if draws is None else draws[i]
         total, ended, last, discount = replay.n_step(rows, envs, n_step, gamma)
         out["obs"][i], out["next_obs"][i] = replay.obs[rows, envs], replay.obs[last, envs]
         out["actions"][i], out["rewards"][i], out["dones"][i] = replay.actions[rows, envs], total, ended
         out["discounts"][i] = discount
     return {name: torch.from_numpy(v) for name, v in out.items()}
+
+
+def _sample_prioritized(replays, rngs, batch_size, n_step, gamma, betas) -> dict[str, torch.Tensor]:
+    draws = [replay.sample_prioritized(batch_size, rng, beta) for replay, rng, beta in zip(replays, rngs, betas,
+                                                                                           strict=True)]
+    batch = _sample_n_step(replays, rngs, batch_size, n_step, gamma, [(r, e) for r, e, _ in draws])
+    if n_step == 1:
+        del batch["discounts"]  # all gamma: the one-step target, exactly as without priorities
+    for name, column in (("rows", 0), ("envs", 1), ("weights", 2)):
+        batch[name] = torch.from_numpy(np.stack([d[column] for d in draws]))
+    return batch
+
+
+def priority_beta_at(episode: int, cfg: DQNConfig) -> float:
+    """Importance-sampling exponent: linear from priority_beta at episode 0 to 1 at the last."""
+    return cfg.priority_beta + (1.0 - cfg.priority_beta) * min(1.0, episode / cfg.episodes)
 
 
 # ---- the update --------------------------------------------------------------------------
@@ -457,15 +520,20 @@ def td_targets(target: StackedQ, batch: dict[str, torch.Tensor], gamma: float,
 
 def dqn_update(online: StackedQ, target: StackedQ, optimizer: torch.optim.Optimizer,
                batch: dict[str, torch.Tensor], gamma: float, max_grad_norm: float,
-               double: bool = False) -> torch.Tensor:
-    """One gradient step of every learner on the Huber loss between Q(s, a) and its TD target.
+               double: bool = False) -> tuple[torch.Tensor, torch.Tensor]:
+    """One gradient step of every learner on the Huber loss between Q(s, a) and its TD target
+    (each transition weighed by ``batch["weights"]`` when the batch has them: prioritised replay).
 
     The loss summed over learners has, for learner k, exactly the gradient of its own mean loss;
     the gradient norm is clipped per learner (as ``clip_grad_norm_`` does for one network) and
-    Adam is elementwise, so no number crosses from one learner to another. Returns (K,) losses."""
+    Adam is elementwise, so no number crosses from one learner to another. Returns the (K,) losses
+    and the (K, B) absolute TD errors."""
     q_taken = online(batch["obs"]).gather(2, batch["actions"].unsqueeze(2)).squeeze(2)
     y = td_targets(target, batch, gamma, online if double else None)
-    losses = F.smooth_l1_loss(q_taken, y, reduction="none").mean(dim=1)
+    per_transition = F.smooth_l1_loss(q_taken, y, reduction="none")
+    if "weights" in batch:
+        per_transition = per_transition * batch["weights"]
+    losses = per_transition.mean(dim=1)
     optimizer.zero_grad(set_to_none=True)
     losses.sum().backward()
     grads = [p.grad for p in online.parameters]
@@ -477,7 +545,7 @@ def dqn_update(online: StackedQ, target: StackedQ, optimizer: torch.optim.Optimi
         for g in grads:
             g.mul_(scale.view(-1, *([1] * (g.dim() - 1))))
     optimizer.step()
-    return losses.detach()
+    return losses.detach(), (y - q_taken).detach().abs()
 
 
 def make_optimizer(online: StackedQ, cfg: DQNConfig) -> torch.optim.Optimizer:
@@ -538,7 +606,7 @@ class Trainer:
         torch.set_num_threads(cfg.torch_threads)
         for d in run_dirs:
             Path(d).mkdir(parents=True, exist_ok=True)
-        self.learners = [Learner(c, Path(d), ReplayBuffer(c.buffer_size, c.num_envs, c.obs_size),
+        self.learners = [Learner(c, Path(d), ReplayBuffer(c.buffer_size, c.num_envs, c.obs_size, c.prioritized_replay),
                                  np.random.default_rng(c.seed)) for c, d in zip(cfgs, run_dirs, strict=True)]
         nets = fresh_networks(cfgs)
         self.online, self.target = StackedQ.from_networks(nets), StackedQ.from_networks(nets)
@@ -647,10 +715,15 @@ class Trainer:
         if steps >= cfg.learning_starts:
             self.pending_updates += n / cfg.train_frequency
             while self.pending_updates >= 1.0:
+                betas = [priority_beta_at(len(lr.log), cfg) for lr in self.learners] if cfg.prioritized_replay else None
                 batch = sample_stacked([lr.replay for lr in self.learners], [lr.rng for lr in self.learners],
-                                       cfg.batch_size, cfg.n_step, cfg.gamma)
-                dqn_update(self.online, self.target, self.optimizer, batch, cfg.gamma, cfg.max_grad_norm,
-                           cfg.double_dqn)
+                                       cfg.batch_size, cfg.n_step, cfg.gamma, betas)
+                _, td_abs = dqn_update(self.online, self.target, self.optimizer, batch, cfg.gamma, cfg.max_grad_norm,
+                                       cfg.double_dqn)
+                if betas is not None:
+                    for k, learner in enumerate(self.learners):
+                        learner.replay.update_priorities(batch["rows"][k].numpy(), batch["envs"][k].numpy(),
+                                                         td_abs[k].numpy(), cfg.priority_alpha)
                 if cfg.target_polyak > 0.0:
                     self.target.blend_from(self.online, cfg.target_polyak)
                 self.pending_updates -= 1.0
@@ -884,7 +957,7 @@ def available_memory_bytes() -> int | None:
 def check_memory(cfg: DQNConfig, n_learners: int, available: int | None = None) -> None:
     """Refuse, before any work, more learners than their full replay buffers fit in memory."""
     available = available_memory_bytes() if available is None else available
-    each = ReplayBuffer.bytes_needed(cfg.buffer_size, cfg.num_envs, cfg.obs_size)
+    each = ReplayBuffer.bytes_needed(cfg.buffer_size, cfg.num_envs, cfg.obs_size, cfg.prioritized_replay)
     if available is not None and n_learners * each > available:
         raise ValueError(f"{n_learners} learner(s) with buffer_size={cfg.buffer_size:,} need "
                          f"{n_learners * each / 2**30:.1f} GiB of replay memory, but {available / 2**30:.1f} GiB "
