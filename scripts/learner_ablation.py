@@ -46,6 +46,9 @@ ARMS: dict[str, dict] = {
     "motion": {"scenario": {"grid_motion_channel": True}},
     "motion_nstep3": {"n_step": 3, "scenario": {"grid_motion_channel": True}},
     "motion_interval8_nstep3": {"decision_interval": 8, "n_step": 3, "scenario": {"grid_motion_channel": True}},
+    # prioritised replay (Schaul et al.'s proportional variant, alpha 0.6, beta 0.4 -> 1)
+    "per": {"prioritized_replay": True},
+    "interval8_nstep3_per": {"decision_interval": 8, "n_step": 3, "prioritized_replay": True},
     # checkpoint selection: a snapshot every 250 episodes, the best on the selection seeds is tested
     "select": {"snapshot_every": 250},
     # the lane-change duration: 20 and 40 simulator steps instead of 10 (ego and adversaries alike)
