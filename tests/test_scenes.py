@@ -197,6 +197,24 @@ def test_motion_channel_shows_a_lane_change_from_its_first_step():
     plain_obs, *_ = plain.step(SWITCH_RIGHT)
     assert np.array_equal(obs[0], plain_obs)
     assert np.all(obs[1, 2, 48:52] == 1.0) and np.all(obs[1, 3, 48:52] == 0.0)  # the ego, still in its column
+    straight, *_ = start(scene)[0].step(NO_ACTION)
+    assert np.array_equal(plain_obs, straight)  # the speed grid: one step of a switch looks like driving on
+
+
+def test_in_the_speed_grid_a_switch_into_a_car_alongside_looks_like_driving_on_until_the_crash():
+    """The diagnosis of docs/learning.md: with a car alongside at the ego's speed, the four steps of a
+    fatal switch give exactly the grids of driving on (the ego's cells in the next column hold the
+    same speed as the car's), so one-step TD learns their value from the safe states."""
+    scene = Scene(ego_lane=1, ego_speed_kmh=60, others=(PlacedVehicle(lane=2, dy_m=0.0, speed_kmh=60),))
+    (switching, *_), (driving_on, *_) = start(scene), start(scene)
+    for _ in range(4):
+        switch_obs, _, crashed, *_ = switching.step(SWITCH_RIGHT)
+        straight_obs, *_ = driving_on.step(NO_ACTION)
+        assert np.array_equal(switch_obs, straight_obs) and not crashed
+    _, reward, crashed, _, info = switching.step(SWITCH_RIGHT)
+    assert crashed and info["outcome"] == "collision"
+    (motion, *_), (motion_on, *_) = start(scene, grid_motion_channel=True), start(scene, grid_motion_channel=True)
+    assert not np.array_equal(motion.step(SWITCH_RIGHT)[0], motion_on.step(NO_ACTION)[0])  # the channel tells
 
 
 def test_scene_validation():
