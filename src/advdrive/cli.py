@@ -67,7 +67,7 @@ def cmd_evaluate(args: argparse.Namespace) -> int:
 
 def cmd_train(args: argparse.Namespace) -> int:
     from .agents import DQNConfig
-    from .agents.dqn import preset, seed_dirs
+    from .agents.dqn import preset, preset_scenario, seed_dirs
     from .agents.selection import train_and_select
 
     seeds = args.seeds if args.seeds is not None else [args.seed]
@@ -76,7 +76,7 @@ def cmd_train(args: argparse.Namespace) -> int:
     for key in sorted(set(hp) & set(own)):
         raise ValueError(f"--hp {key}=...: give it with {own[key]}, not --hp")
     base = {**preset(args.preset), "agent": args.agent, "episodes": args.episodes,
-            "scenario": ScenarioConfig.from_overrides(args.set), **hp}
+            "scenario": ScenarioConfig.from_overrides(args.set, base=preset_scenario(args.preset)), **hp}
     cfgs = [DQNConfig.from_dict({**base, "seed": s}) for s in seeds]
     check_writable(args.out, directory=True)
     run_dirs = seed_dirs(args.out, seeds) if args.seeds is not None else [Path(args.out)]
@@ -99,13 +99,15 @@ def cmd_train(args: argparse.Namespace) -> int:
 
 
 def cmd_reproduce(args: argparse.Namespace) -> int:
+    from .agents.dqn import preset_scenario
     from .experiment import reproduce
 
     out = args.out or ("results/full" if args.full else "results")
     check_writable(out, directory=True)
     check_writable(args.runs, directory=True, option="--runs")
+    scenario = ScenarioConfig.from_overrides(args.set, base=preset_scenario(args.preset))
     table = reproduce(full=args.full, seeds=list(range(args.seeds)), out_dir=out, runs_dir=args.runs,
-                      workers=args.workers, human_records=args.human, scenario=ScenarioConfig.from_overrides(args.set),
+                      workers=args.workers, human_records=args.human, scenario=scenario,
                       group_size=args.group_size, preset_name=args.preset)
     from .experiment import table1_markdown
 

@@ -128,10 +128,11 @@ class ScenarioConfig:
 
     # ---- construction -------------------------------------------------------------------
     @classmethod
-    def from_overrides(cls, pairs: list[str]) -> ScenarioConfig:
-        """``["n_lanes=5", "show_ego_in_grid=false"]`` (``--set`` options) -> a validated config."""
+    def from_overrides(cls, pairs: list[str], base: dict[str, Any] | None = None) -> ScenarioConfig:
+        """``["n_lanes=5", "show_ego_in_grid=false"]`` (``--set`` options) -> a validated config; the
+        pairs go on top of ``base`` (a learner preset's observation settings)."""
         types = {f.name: f.type for f in dataclasses.fields(cls)}
-        values: dict[str, Any] = {}
+        values: dict[str, Any] = dict(base or {})
         for pair in pairs:
             key, sep, raw = pair.partition("=")
             if not sep:

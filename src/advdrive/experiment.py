@@ -18,7 +18,7 @@ from typing import Any
 
 import numpy as np
 
-from .agents.dqn import AGENTS, DQNConfig, preset
+from .agents.dqn import AGENTS, DQNConfig, preset, preset_scenario
 from .agents.groups import DEFAULT_GROUP_SIZE, check_concurrent_memory, seed_groups, train_group
 from .config import ScenarioConfig
 from .curves import learning_curves
@@ -271,7 +271,8 @@ def reproduce(*, full: bool = False, seeds: list[int] | None = None, out_dir: st
     human = _human_row(human_records)
     table = table1(evals, human, budget)
     table["seeds"] = len(seeds)
-    table["preset"] = {"name": preset_name, "overrides": preset(preset_name)}
+    table["preset"] = {"name": preset_name, "overrides": preset(preset_name),
+                       "scenario": preset_scenario(preset_name)}
     table["wall_s"] = {"train_and_test": time.monotonic() - started}
     curves = learning_curves(run_dirs)
     out_dir.mkdir(parents=True, exist_ok=True)

@@ -61,9 +61,16 @@ PRESETS: dict[str, dict[str, Any]] = {
 
 
 def preset(name: str) -> dict[str, Any]:
+    """The preset's DQNConfig overrides (its observation settings apart: :func:`preset_scenario`)."""
     if name not in PRESETS:
         raise ValueError(f"unknown preset {name!r}; choose from {sorted(PRESETS)}")
-    return dict(PRESETS[name])
+    return {k: v for k, v in PRESETS[name].items() if k != "scenario"}
+
+
+def preset_scenario(name: str) -> dict[str, Any]:
+    """The ScenarioConfig fields a preset sets (what the agent observes); ``--set`` goes on top."""
+    preset(name)
+    return dict(PRESETS[name].get("scenario", {}))
 
 
 @dataclass(frozen=True)

@@ -53,7 +53,7 @@ def register(subparsers) -> None:
 
 
 def cmd_sweep(args: argparse.Namespace) -> int:
-    from ..agents.dqn import DQNConfig, preset
+    from ..agents.dqn import DQNConfig, preset, preset_scenario
     from ..config import ScenarioConfig
     from .backends import make_backend
     from .jobs import make_specs
@@ -62,7 +62,7 @@ def cmd_sweep(args: argparse.Namespace) -> int:
 
     if any(p.partition("=")[0] == "adversary_lane_change_prob" for p in args.set):
         raise ValueError("the adversary probability is swept: give it with --adversary-prob, not --set")
-    scenario = ScenarioConfig.from_overrides(args.set)
+    scenario = ScenarioConfig.from_overrides(args.set, base=preset_scenario(args.preset))
     # every spec is validated before a backend starts
     specs = make_specs(_names(args.methods), list(range(args.seeds)), _probs(args.adversary_prob),
                        train_episodes=args.episodes, test_episodes=args.test_episodes, scenario=scenario,
