@@ -108,15 +108,29 @@ def test_train_seeds_writes_a_usable_run_directory_per_seed(tmp_path, capsys):
 
 
 def test_train_preset_tuned_sets_the_learner_options_and_hp_goes_on_top(tmp_path):
-    from advdrive.agents.dqn import PRESETS
+    from advdrive.agents.dqn import preset, preset_scenario
 
     out = tmp_path / "run"
     assert main(["train", "--agent", "primitive", "--preset", "tuned", "--episodes", "3", "--out", str(out),
                  "--hp", "buffer_size=1000", "--hp", "learning_starts=50", "--hp", "n_step=2",
                  "--set", "max_steps=200"]) == 0
     saved = json.loads((out / "config.json").read_text())
-    assert {k: saved[k] for k in PRESETS["tuned"] if k != "n_step"} == {k: v for k, v in PRESETS["tuned"].items()
-                                                                         if k != "n_step"}
+    tuned = preset("tuned")
+    assert {k: saved[k] for k in tuned if k != "n_step"} == {k: v for k, v in tuned.items() if k != "n_step"}
     assert saved["n_step"] == 2  # --hp wins over the preset
+    assert all(saved["scenario"][k] == v for k, v in preset_scenario("tuned").items())
     with pytest.raises(SystemExit):
         main(["train", "--agent", "primitive", "--preset", "fast", "--out", str(tmp_path / "x")])
+
+
+def test_a_preset_sets_observation_fields_of_the_scenario_and_set_goes_on_top(tmp_path, monkeypatch):
+    from advdrive.agents import dqn
+
+    monkeypatch.setitem(dqn.PRESETS, "tuned", {"n_step": 3, "scenario": {"grid_motion_channel": True}})
+    common = ["train", "--agent", "primitive", "--preset", "tuned", "--episodes", "2", "--hp", "buffer_size=1000",
+              "--hp", "learning_starts=50", "--set", "max_steps=100"]
+    assert main([*common, "--out", str(tmp_path / "a")]) == 0
+    assert main([*common, "--set", "grid_motion_channel=false", "--out", str(tmp_path / "b")]) == 0
+    a, b = (json.loads((tmp_path / d / "config.json").read_text()) for d in "ab")
+    assert a["n_step"] == 3 and a["scenario"]["grid_motion_channel"] is True and a["scenario"]["max_steps"] == 100
+    assert b["scenario"]["grid_motion_channel"] is False
