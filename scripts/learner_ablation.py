@@ -49,6 +49,11 @@ ARMS: dict[str, dict] = {
     # prioritised replay (Schaul et al.'s proportional variant, alpha 0.6, beta 0.4 -> 1)
     "per": {"prioritized_replay": True},
     "interval8_nstep3_per": {"decision_interval": 8, "n_step": 3, "prioritized_replay": True},
+    # on top of the best combination so far (motion channel + interval 8 + 3-step returns)
+    "motion_interval8_nstep3_select": {"decision_interval": 8, "n_step": 3, "snapshot_every": 250,
+                                       "scenario": {"grid_motion_channel": True}},
+    "motion_interval8_nstep3_per": {"decision_interval": 8, "n_step": 3, "prioritized_replay": True,
+                                    "scenario": {"grid_motion_channel": True}},
     # checkpoint selection: a snapshot every 250 episodes, the best on the selection seeds is tested
     "select": {"snapshot_every": 250},
     # the lane-change duration: 20 and 40 simulator steps instead of 10 (ego and adversaries alike)
