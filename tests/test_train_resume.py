@@ -11,7 +11,7 @@ import pytest
 import torch
 
 from advdrive.agents import DQNConfig, load_model, read_log, train, train_seeds
-from advdrive.agents.checkpoint import STATE_FILE
+from advdrive.agents.checkpoint import STATE_FILE, read_state_arrays
 
 SMALL = dict(episodes=40, buffer_size=2_000, learning_starts=100, num_envs=4, checkpoint_minutes=0.002)
 
@@ -106,6 +106,10 @@ def test_rerunning_a_finished_run_changes_nothing(tmp_path):
     assert train(cfg, tmp_path, progress=False) == first
     after = _weights(tmp_path)
     assert all(torch.equal(before[k], after[k]) for k in before)
+    # a finished run keeps no replay buffer (GBs at the paper's 10^6 transitions): nothing will sample it
+    saved = read_state_arrays(tmp_path / "checkpoint", ("replay.", "log.", "target."))
+    assert not any(k.startswith("replay.") for k in saved) and len(saved["log.episode"]) == cfg.episodes
+    assert any(k.startswith("target.") for k in saved)
 
 
 def test_resuming_with_other_settings_is_refused(tmp_path):

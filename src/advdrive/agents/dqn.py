@@ -803,13 +803,15 @@ class Trainer:
             self.optimizer.state[p] = {name: values[i].clone() for name, values in slots.items()}
 
     def state_arrays(self, k: int) -> dict[str, np.ndarray]:
-        """Everything learner k's future depends on, as named arrays (with :meth:`model_tensors`)."""
+        """Everything learner k's future depends on, as named arrays (with :meth:`model_tensors`).
+        A finished learner has no future: its replay buffer (GBs) is left out of its last checkpoint."""
         learner = self.learners[k]
         arrays = {f"target.{name}": v.numpy() for name, v in self.target.state_dict(k).items()}
         for slot, values in self._adam_slots().items():
             for i, v in enumerate(values):
                 arrays[f"adam.{i}.{slot}"] = (v if slot == "step" else v[k]).detach().numpy().copy()
-        arrays.update(learner.replay.state_arrays())
+        if not learner.finished:
+            arrays.update(learner.replay.state_arrays())
         arrays.update({name: self._rows_of(v, k) for name, v in self.env.unwrapped.get_state().items()})
         for name, field_name in _BOOK_ARRAYS.items():
             arrays[f"episode.{name}"] = self._rows_of(getattr(self.book, field_name), k)
