@@ -43,17 +43,19 @@ ARMS: dict[str, dict] = {
     "interval8_nstep3_gamma999": {"decision_interval": 8, "n_step": 3, "gamma": 0.999},
     # the observation: a second grid channel with each vehicle's lateral direction (the ego's own
     # lane change is invisible in the speed grid for its first steps)
-    "motion": {"scenario": {"grid_motion_channel": True}},
-    "motion_nstep3": {"n_step": 3, "scenario": {"grid_motion_channel": True}},
+    # (buffer 500,000: the grid is twice as large; 3,000 episodes store under 500,000 transitions, so the
+    # buffer never fills and behaves as the paper's 10^6, in half the memory the check reserves)
+    "motion": {"buffer_size": 500_000, "scenario": {"grid_motion_channel": True}},
+    "motion_nstep3": {"n_step": 3, "buffer_size": 500_000, "scenario": {"grid_motion_channel": True}},
     "motion_interval8_nstep3": {"decision_interval": 8, "n_step": 3, "scenario": {"grid_motion_channel": True}},
     # prioritised replay (Schaul et al.'s proportional variant, alpha 0.6, beta 0.4 -> 1)
     "per": {"prioritized_replay": True},
     "interval8_nstep3_per": {"decision_interval": 8, "n_step": 3, "prioritized_replay": True},
     # on top of the best combination so far (motion channel + interval 8 + 3-step returns)
     "motion_interval8_nstep3_select": {"decision_interval": 8, "n_step": 3, "snapshot_every": 250,
-                                       "scenario": {"grid_motion_channel": True}},
+                                       "buffer_size": 500_000, "scenario": {"grid_motion_channel": True}},
     "motion_interval8_nstep3_per": {"decision_interval": 8, "n_step": 3, "prioritized_replay": True,
-                                    "scenario": {"grid_motion_channel": True}},
+                                    "buffer_size": 500_000, "scenario": {"grid_motion_channel": True}},
     # checkpoint selection: a snapshot every 250 episodes, the best on the selection seeds is tested
     "select": {"snapshot_every": 250},
     # the lane-change duration: 20 and 40 simulator steps instead of 10 (ego and adversaries alike)
