@@ -116,8 +116,9 @@ def test_train_preset_tuned_sets_the_learner_options_and_hp_goes_on_top(tmp_path
                  "--set", "max_steps=200"]) == 0
     saved = json.loads((out / "config.json").read_text())
     tuned = preset("tuned")
-    assert {k: saved[k] for k in tuned if k != "n_step"} == {k: v for k, v in tuned.items() if k != "n_step"}
-    assert saved["n_step"] == 2  # --hp wins over the preset
+    given = ("n_step", "buffer_size", "learning_starts")
+    assert {k: saved[k] for k in tuned if k not in given} == {k: v for k, v in tuned.items() if k not in given}
+    assert saved["n_step"] == 2 and saved["buffer_size"] == 1000  # --hp wins over the preset
     assert all(saved["scenario"][k] == v for k, v in preset_scenario("tuned").items())
     with pytest.raises(SystemExit):
         main(["train", "--agent", "primitive", "--preset", "fast", "--out", str(tmp_path / "x")])

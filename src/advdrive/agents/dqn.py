@@ -51,12 +51,15 @@ TRAIN_SEED_BASE = 1_000_000  # training env seeds start here: far from the test 
 __all__ = ["ACTION_NAMES", "AGENTS", "DQNConfig", "Trainer", "train", "train_seeds"]
 
 
-# Named sets of DQNConfig overrides (``--preset``). "paper" is the paper's preset (the defaults). "tuned" is
-# provisional: the best combination of the learner ablation so far (validation seeds, 3 seeds, 3,000 training
-# episodes, p = 0; docs/learning.md), not yet confirmed at 10,000 episodes or with adversaries.
+# Named sets of DQNConfig overrides (``--preset``), with the observation fields of the scenario they set under
+# "scenario". "paper" is the paper's preset (the defaults). "tuned" is the learner ablation's choice on validation
+# seeds (docs/learning.md): one decision per 8 simulator steps, 3-step returns, the motion channel, checkpoint
+# selection; buffer 500,000 because the grid is twice as large and 10,000 episodes at this interval store fewer
+# transitions than that (the buffer never fills, as the paper's 10^6 never would).
 PRESETS: dict[str, dict[str, Any]] = {
     "paper": {},
-    "tuned": {"decision_interval": 8, "n_step": 3},
+    "tuned": {"decision_interval": 8, "n_step": 3, "snapshot_every": 500, "buffer_size": 500_000,
+              "scenario": {"grid_motion_channel": True}},
 }
 
 
