@@ -93,6 +93,7 @@ def classify(policy, config: ScenarioConfig, episodes: int, seed: int, num_envs:
                            "in_grid_one_step_before": None if seen is None else
                            bool(-config.grid_behind_m <= seen["dy_m"] < config.grid_ahead_m
                                 and abs(seen["dx_m"]) < (config.grid_lanes / 2) * config.lane_width_m),
+                           "ego_speed_mps_one_step_before": float(speed_before[i]),
                            "step": int(infos["step"][i])})
         starting = term | trunc
     env.close()
@@ -125,7 +126,14 @@ def main() -> None:
     print(f"{args.policy}: {result['outcomes']} over {result['episodes']} episodes")
     for row in result["causes"]:
         share = row["percent_of_episodes"]
-        print(f"  {row['outcome']:9s} {row['cause']:34s} {row['count']:5d}  ({share:.1f}% of episodes)")
+        mine = [e for e in result["events"] if (e["outcome"], e["cause"]) == (row["outcome"], row["cause"])
+                and e["vehicle_one_step_before"] is not None]
+        seen = [e["vehicle_one_step_before"] for e in mine]
+        closing = np.median([e["vehicle_one_step_before"]["speed_mps"] - e["ego_speed_mps_one_step_before"]
+                             for e in mine]) if mine else float("nan")
+        gap = np.median([v["dy_m"] for v in seen]) if seen else float("nan")
+        print(f"  {row['outcome']:9s} {row['cause']:34s} {row['count']:5d}  ({share:.1f}% of episodes); a step "
+              f"before: median dy {gap:+.1f} m, its speed - ego's {closing:+.1f} m/s")
     if args.out:
         write_text_atomic(Path(args.out), json.dumps({"policy": args.policy, "checkpoint": args.checkpoint,
                                                       "seed": args.seed, **result}, indent=1))
