@@ -35,6 +35,10 @@ ARMS: dict[str, dict] = {
     "interval8_nstep3": {"decision_interval": 8, "n_step": 3},
     "batch128": {"batch_size": 128},
     "train_freq1": {"train_frequency": 1},
+    # optimisation, capacity and exploration (the other candidate causes)
+    "lr3e-4": {"learning_rate": 3e-4},
+    "wide": {"hidden_sizes": (256, 256, 256)},
+    "epsilon_low": {"epsilon_start": 0.02, "epsilon_end": 0.005},
     # the discount: gamma is per decision, so interval 8 also stretches the horizon 8x in seconds;
     # these arms separate the two (0.99 ** (1 / 8) = 0.99874, 0.99 ** 8 = 0.92274)
     "gamma999": {"gamma": 0.999},
