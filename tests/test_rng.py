@@ -1,5 +1,5 @@
 import numpy as np
-from hypothesis import given
+from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from advdrive.sim.rng import uniform
@@ -16,6 +16,7 @@ def splitmix64_reference(state):
     return state, z ^ (z >> 31)
 
 
+@settings(deadline=None)  # the first example may include the kernel's compile
 @given(st.integers(0, MASK))
 def test_kernel_stream_matches_the_reference(seed):
     streams = np.array([seed], dtype=np.uint64)
