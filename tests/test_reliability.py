@@ -91,6 +91,13 @@ def test_evaluate_never_writes_its_table_over_its_json(tmp_path, capsys):
     assert (tmp_path / "res.md").read_text().startswith("|")
 
 
+def test_evaluate_with_an_empty_policy_list_is_one_clear_error(capsys):
+    """Found by the CLI fuzz: --policy '' used to end in an IndexError after the (empty) runs."""
+    assert main(["evaluate", "--policy", " , ", "--episodes", "1"]) == 2
+    err = capsys.readouterr().err
+    assert "names no policy; choose from" in err and "p1" in err and "Traceback" not in err
+
+
 def test_close_adversary_probabilities_get_their_own_job_ids():
     from advdrive.sweep import make_specs
 

@@ -50,6 +50,10 @@ def cmd_evaluate(args: argparse.Namespace) -> int:
         check_writable(args.out)
         check_writable(Path(args.out).with_suffix(".md"))
     names = [n.strip() for n in args.policy.split(",") if n.strip()]
+    if not names:
+        from .policies import names as policy_names
+
+        raise ValueError(f"--policy {args.policy!r} names no policy; choose from {', '.join(policy_names())}")
     if args.checkpoint and len(names) != 1:
         raise ValueError("--checkpoint goes with exactly one --policy (the agent it holds)")
     policies = {name: resolve(name, config, args.checkpoint) for name in names}  # fail before any run
