@@ -22,6 +22,7 @@ sys.path.insert(0, str(Path(__file__).parent))
 from collision_causes import cause, met_vehicle  # noqa: E402
 
 from advdrive.config import ScenarioConfig  # noqa: E402
+from advdrive.files import save_figure_atomic  # noqa: E402
 from advdrive.media.rollout import Painter, run_traces  # noqa: E402
 from advdrive.policies import resolve  # noqa: E402
 
@@ -65,11 +66,7 @@ def draw(examples: dict, painter: Painter, title: str, path: Path) -> None:
         row[0].text(-0.1, 0.5, kind, transform=row[0].transAxes, rotation=90, ha="right", va="center", fontsize=9)
     fig.suptitle(title, fontsize=10, y=1.0)
     fig.tight_layout()
-    path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_name(f".{path.name}.tmp.png")
-    fig.savefig(tmp, dpi=90, bbox_inches="tight")
-    plt.close(fig)
-    tmp.replace(path)
+    save_figure_atomic(fig, path, dpi=90, bbox_inches="tight")
 
 
 def main() -> None:

@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import os
 import tempfile
+from collections.abc import Callable
 from pathlib import Path
 
 
@@ -44,18 +45,25 @@ def check_writable(path: str | Path, *, directory: bool = False, option: str = "
     os.unlink(probe)
 
 
-def save_figure_atomic(fig, path: str | Path, dpi: float = 120) -> None:
-    """``fig.savefig`` through a temporary file of the same format, then close the figure."""
-    import matplotlib.pyplot as plt
-
+def write_file_atomic(path: str | Path, write: Callable[[Path], None]) -> None:
+    """``write(tmp)`` into a temporary file beside ``path`` (same suffix, for writers that read the
+    format from it), then rename it over ``path``; a failed write leaves nothing behind."""
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
     tmp = path.with_name(f".{path.name}.tmp{path.suffix}")
     try:
-        fig.savefig(tmp, dpi=dpi)
+        write(tmp)
         os.replace(tmp, path)
     except BaseException:
         tmp.unlink(missing_ok=True)
         raise
+
+
+def save_figure_atomic(fig, path: str | Path, dpi: float = 120, **savefig) -> None:
+    """``fig.savefig`` through a temporary file of the same format, then close the figure."""
+    import matplotlib.pyplot as plt
+
+    try:
+        write_file_atomic(path, lambda tmp: fig.savefig(tmp, dpi=dpi, **savefig))
     finally:
         plt.close(fig)

@@ -33,7 +33,7 @@ from safetensors import SafetensorError, safe_open
 from safetensors.numpy import save_file as save_numpy
 from safetensors.torch import save_file as save_torch
 
-from ..files import write_text_atomic
+from ..files import write_file_atomic, write_text_atomic
 
 MODEL_FORMAT = "advdrive-dqn-1"  # the model file's layout: an nn.Sequential state dict (unchanged since v1)
 STATE_FORMAT = "advdrive-dqn-state-2"  # one learner's named arrays (2: the stacked trainer)
@@ -117,15 +117,9 @@ def save_model(path: Path, tensors: dict[str, torch.Tensor], config: dict[str, A
                metadata={"format": MODEL_FORMAT, "config": json.dumps(config)})
 
 
-def save_model_atomic(path: Path, tensors: dict[str, torch.Tensor], config: dict[str, Any]) -> None:
-    path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_name(f".{path.name}.tmp")
-    save_model(tmp, tensors, config)
-    os.replace(tmp, path)
-
-
 def save_snapshot(run_dir: Path, episodes: int, tensors: dict[str, torch.Tensor], config: dict[str, Any]) -> None:
-    save_model_atomic(run_dir / SNAPSHOTS / f"episode-{episodes:07d}.safetensors", tensors, config)
+    write_file_atomic(run_dir / SNAPSHOTS / f"episode-{episodes:07d}.safetensors",
+                      lambda tmp: save_model(tmp, tensors, config))
 
 
 def snapshots(run_dir: Path) -> list[tuple[int, Path]]:

@@ -12,14 +12,13 @@ weights are copied to ``RUN_DIR/selected.safetensors``, which ``evaluate --check
 from __future__ import annotations
 
 import json
-import os
 import shutil
 from collections.abc import Callable, Sequence
 from pathlib import Path
 from typing import Any
 
 from ..evaluation import run_episodes
-from ..files import write_text_atomic
+from ..files import write_file_atomic, write_text_atomic
 from . import checkpoint
 from .dqn import DQNConfig, train_seeds
 from .policy import GreedyAgent
@@ -58,9 +57,7 @@ def select_checkpoint(run_dir: str | Path, cfg: DQNConfig) -> dict[str, Any]:
         rows.append({"episodes": episodes, "file": str(path.relative_to(run_dir)), "collision_pct": collision,
                      "success_pct": success, "score": success - collision})
     best = max(rows, key=lambda r: (r["score"], r["episodes"]))
-    tmp = run_dir / f".{checkpoint.SELECTED_FILE}.tmp"
-    shutil.copyfile(run_dir / best["file"], tmp)
-    os.replace(tmp, run_dir / checkpoint.SELECTED_FILE)
+    write_file_atomic(run_dir / checkpoint.SELECTED_FILE, lambda tmp: shutil.copyfile(run_dir / best["file"], tmp))
     summary = {"selected": best, "candidates": rows, "seed": selection_seed(cfg),
                "episodes_each": cfg.select_episodes, "score": "success % - collision %"}
     write_text_atomic(done, json.dumps(summary, indent=2))  # last: it marks the selection as done

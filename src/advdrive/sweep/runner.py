@@ -74,8 +74,8 @@ def finished_jobs(out: Path, specs: Sequence[JobSpec]) -> set[str]:
         if result is None:
             continue
         finished.add(spec.id)
-        if _normal(result.get("spec")) != spec.to_dict():
-            saved, asked = _normal(result.get("spec")) or {}, spec.to_dict()
+        saved, asked = _normal(result.get("spec")) or {}, spec.to_dict()
+        if saved != asked:
             diff = ", ".join(k for k in sorted(set(saved) | set(asked)) if saved.get(k) != asked.get(k))
             raise ValueError(f"{out} holds a result of {spec.id} made with other settings ({diff}); "
                              f"rerun with the same settings, or choose another --out")
