@@ -29,9 +29,11 @@ import numpy as np
 import torch
 
 import advdrive
-from advdrive.agents import DQNConfig, Trainer
-from advdrive.agents.dqn import StackedQ, dqn_update, fresh_networks, make_optimizer, sample_stacked
-from advdrive.agents.policy import GreedyAgent
+from advdrive.agents import DQNConfig, GreedyAgent, Trainer
+from advdrive.agents.networks import StackedQ, fresh_networks
+from advdrive.agents.replay import ReplayBuffer, sample_stacked
+from advdrive.agents.trainer import total_env_steps
+from advdrive.agents.update import dqn_update
 
 RESULTS = Path(__file__).parent / "results" / "train_throughput.json"
 LEGACY_COMMIT = "c2f5407"  # the last commit with the one-network trainer
@@ -44,11 +46,11 @@ def ours(cfg: DQNConfig, k: int, vector_steps: int, tmp: Path) -> dict[str, floa
                       [tmp / f"{cfg.agent}-{cfg.train_frequency}-{k}-{s}" for s in range(k)], progress=False)
     while trainer.vector_steps * cfg.num_envs < cfg.learning_starts:
         trainer.step()
-    s0, u0, t0 = trainer.total_env_steps(trainer.learners), trainer.updates, time.perf_counter()
+    s0, u0, t0 = total_env_steps(trainer.learners), trainer.updates, time.perf_counter()
     for _ in range(vector_steps):
         trainer.step()
     dt = time.perf_counter() - t0
-    return {"steps_s": (trainer.total_env_steps(trainer.learners) - s0) / dt, "updates_s": (trainer.updates - u0) / dt}
+    return {"steps_s": (total_env_steps(trainer.learners) - s0) / dt, "updates_s": (trainer.updates - u0) / dt}
 
 
 def legacy(cfg: DQNConfig, vector_steps: int, tmp: Path) -> dict[str, float] | None:
@@ -116,11 +118,9 @@ def matmul_gflops(n: int = 1024) -> float:
 
 def bare_update_ms(cfg: DQNConfig, k: int, n: int = 200) -> tuple[float, float]:
     """(update alone, sampling alone) in ms for k stacked learners on batches from filled buffers."""
-    from advdrive.agents.dqn import ReplayBuffer
-
     nets = fresh_networks([dataclasses.replace(cfg, seed=s) for s in range(k)])
     online, target = StackedQ.from_networks(nets), StackedQ.from_networks(nets)
-    opt = make_optimizer(online, cfg)
+    opt = torch.optim.Adam(online.parameters, lr=cfg.learning_rate, fused=True)
     replays = [ReplayBuffer(4000, cfg.num_envs, cfg.obs_size) for _ in range(k)]
     rng = np.random.default_rng(0)
     for r in replays:

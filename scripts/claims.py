@@ -20,7 +20,7 @@ from pathlib import Path
 import numpy as np
 
 from advdrive.files import write_text_atomic
-from advdrive.sweep.stats import describe
+from advdrive.stats import describe
 
 AGENTS = ("ours-p1", "ours-p3", "primitive")
 PLANNERS = ("p1", "p2", "p3")

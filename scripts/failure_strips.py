@@ -9,45 +9,22 @@ episode of each kind five top-down frames up to the event (the ego is the car in
 from __future__ import annotations
 
 import argparse
-import sys
 from pathlib import Path
 
 import matplotlib
 
 matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
-import numpy as np  # noqa: E402
-
-sys.path.insert(0, str(Path(__file__).parent))
-from collision_causes import cause, met_vehicle  # noqa: E402
 
 from advdrive.config import ScenarioConfig  # noqa: E402
 from advdrive.files import save_figure_atomic  # noqa: E402
 from advdrive.media.rollout import Painter, run_traces  # noqa: E402
 from advdrive.policies import resolve  # noqa: E402
+from advdrive.research.causes import EVENTS, kind_of  # noqa: E402
+from advdrive.seeds import VALIDATION  # noqa: E402
 
 FRAMES_BEFORE = (12, 9, 6, 3, 0)  # simulator steps before the event
 CROP_M = 12.0  # metres of road shown ahead of and behind the ego
-
-
-def vehicles_at(trace, t: int, config: ScenarioConfig) -> dict:
-    """The vehicle list of state t in collision_causes' layout (a batch of one env)."""
-    o = {f: trace.others[f][t] for f in trace.others}
-    moto = o["motorcycle"].astype(bool)
-    v = {"present": o["present"].astype(bool), "dy_m": o["dy_m"], "dx_m": o["dx_m"], "gap_m": o["gap_m"],
-         "speed_mps": o["speed_kmh"] / 3.6, "lateral_speed_mps": o["lateral_speed_mps"],
-         "length_m": np.where(moto, config.motorcycle_length_m, config.car_length_m),
-         "width_m": np.where(moto, config.motorcycle_width_m, config.car_width_m)}
-    return {k: np.asarray(a)[None] for k, a in v.items()}
-
-
-def kind_of(trace, config: ScenarioConfig) -> str:
-    t = len(trace.action) - 1
-    vehicles = vehicles_at(trace, t, config)
-    k = met_vehicle(vehicles, 0, config.safety_distance_m)
-    row = None if k is None else {f: float(a[0][k]) for f, a in vehicles.items()}
-    switching = bool(trace.ego["switching"][t] or trace.ego["switching"][max(t - 1, 0)])
-    return f"{trace.outcome}: {cause(switching, float(trace.ego['speed_kmh'][max(t - 1, 0)]) / 3.6, row)}"
 
 
 def draw(examples: dict, painter: Painter, title: str, path: Path) -> None:
@@ -74,7 +51,7 @@ def main() -> None:
     parser.add_argument("--policy", required=True)
     parser.add_argument("--checkpoint")
     parser.add_argument("--episodes", type=int, default=300)
-    parser.add_argument("--seed", type=int, default=2_000_000)
+    parser.add_argument("--seed", type=int, default=VALIDATION.base)
     parser.add_argument("--set", action="append", default=[])
     parser.add_argument("--out", required=True)
     args = parser.parse_args()
@@ -83,7 +60,7 @@ def main() -> None:
     examples: dict = {}
     counts: dict = {}
     for trace in run_traces(policy, config, args.episodes, seed=args.seed, num_envs=16):
-        if trace.outcome not in ("collision", "safety"):
+        if trace.outcome not in EVENTS:
             continue
         kind = kind_of(trace, config)
         counts[kind] = counts.get(kind, 0) + 1

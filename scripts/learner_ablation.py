@@ -1,11 +1,11 @@
 """The learner ablation (issue 11): each learner option on against the paper's preset, ours-p1 and
 primitive, at p = 0 and p = 0.01, several training seeds, tested on the **validation** seeds.
 
-Each arm is a sweep (``advdrive.sweep``) in ``RUNS/<arm>/``: rerunning resumes, finished jobs are
-skipped, the seeds of a job train stacked in one process. The summary (mean over seeds with 95%
-bootstrap intervals, as the sweep reports them, and decisions per episode) goes to
-``OUT/summary.md`` and ``OUT/summary.json``, rewritten after every arm, so a stopped session keeps
-what finished.
+Each arm (``advdrive.research.ablation.ARMS``) is a sweep (``advdrive.sweep``) in ``RUNS/<arm>/``:
+rerunning resumes, finished jobs are skipped, the seeds of a job train stacked in one process. The
+summary (mean over seeds with 95% bootstrap intervals, as the sweep reports them, and decisions per
+episode) goes to ``OUT/summary.md`` and ``OUT/summary.json``, rewritten after every arm, so a stopped
+session keeps what finished.
 
     .venv/bin/python scripts/learner_ablation.py [--arms baseline,double,...] [--episodes 3000]
 """
@@ -17,101 +17,9 @@ import json
 import time
 from pathlib import Path
 
-from advdrive.config import ScenarioConfig
 from advdrive.files import write_text_atomic
+from advdrive.research.ablation import ARMS, DEFAULT_ARMS, arm_options, markdown, summarise
 from advdrive.sweep import LocalBackend, make_specs, run_sweep
-from advdrive.sweep.stats import describe
-
-# arm -> DQNConfig overrides; "baseline" is the paper's preset
-ARMS: dict[str, dict] = {
-    "baseline": {},
-    "interval4": {"decision_interval": 4},
-    "interval8": {"decision_interval": 8},
-    "double": {"double_dqn": True},
-    "dueling": {"dueling": True},
-    "n_step3": {"n_step": 3},
-    "polyak": {"target_polyak": 0.005},
-    "combo": {"decision_interval": 4, "double_dqn": True, "dueling": True, "n_step": 3},
-    "interval8_nstep3": {"decision_interval": 8, "n_step": 3},
-    "batch128": {"batch_size": 128},
-    "train_freq1": {"train_frequency": 1},
-    # optimisation, capacity and exploration (the issue's other candidate causes)
-    "lr3e-4": {"learning_rate": 3e-4},
-    "wide": {"hidden_sizes": (256, 256, 256)},
-    "epsilon_low": {"epsilon_start": 0.02, "epsilon_end": 0.005},
-    # the discount: gamma is per decision, so interval 8 also stretches the horizon 8x in seconds;
-    # these arms separate the two (0.99 ** (1 / 8) = 0.99874, 0.99 ** 8 = 0.92274)
-    "gamma999": {"gamma": 0.999},
-    "gamma9987": {"gamma": 0.99874},
-    "interval8_gamma923": {"decision_interval": 8, "gamma": 0.92274},
-    "interval8_nstep3_gamma999": {"decision_interval": 8, "n_step": 3, "gamma": 0.999},
-    # the observation: a second grid channel with each vehicle's lateral direction (the ego's own
-    # lane change is invisible in the speed grid for its first steps)
-    # (buffer 500,000: the grid is twice as large; 3,000 episodes store under 500,000 transitions, so the
-    # buffer never fills and behaves as the paper's 10^6, in half the memory the check reserves)
-    "motion": {"buffer_size": 500_000, "scenario": {"grid_motion_channel": True}},
-    "motion_nstep3": {"n_step": 3, "buffer_size": 500_000, "scenario": {"grid_motion_channel": True}},
-    "motion_interval8_nstep3": {"decision_interval": 8, "n_step": 3, "scenario": {"grid_motion_channel": True}},
-    # prioritised replay (Schaul et al.'s proportional variant, alpha 0.6, beta 0.4 -> 1)
-    "per": {"prioritized_replay": True},
-    "interval8_nstep3_per": {"decision_interval": 8, "n_step": 3, "prioritized_replay": True},
-    # on top of the best combination so far (motion channel + interval 8 + 3-step returns)
-    "motion_interval8_nstep3_select": {"decision_interval": 8, "n_step": 3, "snapshot_every": 250,
-                                       "buffer_size": 500_000, "scenario": {"grid_motion_channel": True}},
-    "motion_interval8_nstep3_per": {"decision_interval": 8, "n_step": 3, "prioritized_replay": True,
-                                    "buffer_size": 500_000, "scenario": {"grid_motion_channel": True}},
-    # checkpoint selection: a snapshot every 250 episodes, the best on the selection seeds is tested
-    "select": {"snapshot_every": 250},
-    # the lane-change duration: 20 and 40 simulator steps instead of 10 (ego and adversaries alike)
-    "lateral20": {"scenario": {"lateral_speed_mps": 11.25}},
-    "lateral40": {"scenario": {"lateral_speed_mps": 5.625}},
-}
-DEFAULT_ARMS = "baseline,interval4,interval8,double,dueling,n_step3,polyak,combo"
-METRICS = ("collision", "success", "safety", "timeout")
-
-
-def arm_options(arm: str) -> dict:
-    """make_specs' ``dqn`` overrides and ``scenario`` of an arm (observation options live in the scenario)."""
-    hp = dict(ARMS[arm])
-    return {"dqn": hp, "scenario": ScenarioConfig(**hp.pop("scenario", {}))}
-
-
-def summarise(runs: Path, arms: list[str]) -> dict:
-    """Every finished job of every arm so far (all probabilities run, whichever call ran them)."""
-    rows = []
-    for arm in arms:
-        by_cell: dict = {}
-        for path in sorted((runs / arm / "results").rglob("*.json")):
-            result = json.loads(path.read_text())
-            spec = result["spec"]
-            if spec.get("split") != "validation":
-                continue
-            by_cell.setdefault((spec["method"], spec["adversary_prob"]), []).append(result)
-        interval = ARMS[arm].get("decision_interval", 1)
-        for (method, prob), results in sorted(by_cell.items()):
-            ev = [r["evaluation"] for r in results]
-            row = {"arm": arm, "hp": ARMS[arm], "method": method, "adversary_prob": prob, "seeds": len(ev),
-                   "train_episodes": results[0]["spec"]["train_episodes"]}
-            for metric in METRICS:
-                row[metric] = describe([100 * e["rates"][metric]["rate"] for e in ev])
-            row["decisions_per_episode"] = describe([e["mean_length_steps"] / interval for e in ev])
-            rows.append(row)
-    return {"split": "validation", "rows": rows}
-
-
-def markdown(summary: dict, episodes: int, test_episodes: int) -> str:
-    lines = [f"# Learner ablation (validation seeds; {episodes:,} training episodes, {test_episodes} validation "
-             "episodes per seed)", "",
-             "Mean over training seeds [95% bootstrap interval over seeds]. Made by `scripts/learner_ablation.py`; "
-             "read in docs/learning.md.", "",
-             "| arm | method | p | seeds | collision % | success % | safety breaking % | decisions / episode |",
-             "|---|---|---:|---:|---|---|---|---:|"]
-    for r in summary["rows"]:
-        def cell(d):
-            return f"{d['mean']:.1f} [{d['mean_low']:.1f}, {d['mean_high']:.1f}]"
-        lines.append(f"| {r['arm']} | {r['method']} | {r['adversary_prob']:g} | {r['seeds']} | {cell(r['collision'])} "
-                     f"| {cell(r['success'])} | {cell(r['safety'])} | {r['decisions_per_episode']['mean']:.0f} |")
-    return "\n".join(lines) + "\n"
 
 
 def main() -> None:

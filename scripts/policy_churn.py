@@ -17,9 +17,8 @@ from pathlib import Path
 import numpy as np
 import torch
 
-from advdrive.agents import checkpoint
-from advdrive.agents.dqn import ACTION_NAMES, Trainer
-from advdrive.agents.policy import GreedyAgent
+from advdrive.agents import GreedyAgent, Trainer, checkpoint, resume
+from advdrive.sim.layout import ACTION_NAMES
 
 
 def main() -> None:
@@ -34,8 +33,8 @@ def main() -> None:
     with tempfile.TemporaryDirectory() as scratch:
         trainer = Trainer([cfg], [scratch], progress=False)
         model, arrays, _ = checkpoint.read_state(checkpoint.state_dir_of(Path(args.run_dir)))
-        trainer.load_state_arrays(0, model, arrays)
-        probe = trainer.learners[0].replay.sample(args.probe, np.random.default_rng(0))["obs"][None]
+        resume.restore_learner(trainer, 0, model, arrays)
+        probe = torch.from_numpy(trainer.learners[0].replay.sample(args.probe, np.random.default_rng(0))["obs"])[None]
         names = list(ACTION_NAMES) + list(cfg.planners)
         print("updates   " + "  ".join(f"{n:>12s}" for n in names))
         for _ in range(args.rounds + 1):

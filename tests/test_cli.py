@@ -5,7 +5,9 @@ import pytest
 
 from advdrive.cli import main
 from advdrive.config import ScenarioConfig
-from advdrive.evaluation import SCRIPTED_POLICIES, Rate, run_episodes
+from advdrive.evaluation import run_episodes
+from advdrive.policies import SCRIPTED_POLICIES
+from advdrive.stats import Rate
 
 
 def test_simulate_prints_rates_and_writes_json(tmp_path, capsys):
@@ -42,7 +44,7 @@ def test_no_action_policy_on_an_empty_road_times_out():
 def test_bad_override_is_a_clear_error(capsys):
     assert main(["simulate", "--set", "nlanes=3"]) == 2
     assert "did you mean n_lanes" in capsys.readouterr().err
-    with pytest.raises(ValueError, match="takes a number"):
+    with pytest.raises(ValueError, match="n_lanes must be an integer"):
         ScenarioConfig.from_overrides(["n_lanes=four"])
     with pytest.raises(ValueError, match="KEY=VALUE"):
         ScenarioConfig.from_overrides(["n_lanes"])
@@ -108,7 +110,7 @@ def test_train_seeds_writes_a_usable_run_directory_per_seed(tmp_path, capsys):
 
 
 def test_train_preset_tuned_sets_the_learner_options_and_hp_goes_on_top(tmp_path):
-    from advdrive.agents.dqn import preset, preset_scenario
+    from advdrive.agents import preset, preset_scenario
 
     out = tmp_path / "run"
     assert main(["train", "--agent", "primitive", "--preset", "tuned", "--episodes", "3", "--out", str(out),
@@ -125,9 +127,9 @@ def test_train_preset_tuned_sets_the_learner_options_and_hp_goes_on_top(tmp_path
 
 
 def test_a_preset_sets_observation_fields_of_the_scenario_and_set_goes_on_top(tmp_path, monkeypatch):
-    from advdrive.agents import dqn
+    from advdrive.agents import config
 
-    monkeypatch.setitem(dqn.PRESETS, "tuned", {"n_step": 3, "scenario": {"grid_motion_channel": True}})
+    monkeypatch.setitem(config.PRESETS, "tuned", {"n_step": 3, "scenario": {"grid_motion_channel": True}})
     common = ["train", "--agent", "primitive", "--preset", "tuned", "--episodes", "2", "--hp", "buffer_size=1000",
               "--hp", "learning_starts=50", "--set", "max_steps=100"]
     assert main([*common, "--out", str(tmp_path / "a")]) == 0

@@ -28,7 +28,7 @@ def test_frozen():
 
 
 def test_unknown_key_names_it_and_suggests():
-    with pytest.raises(ValueError, match=r"unknown ScenarioConfig key 'n_adversary'.*did you mean n_adversaries"):
+    with pytest.raises(ValueError, match=r"unknown ScenarioConfig field 'n_adversary'.*did you mean n_adversaries"):
         ScenarioConfig.from_dict({"n_adversary": 3})
 
 
@@ -54,18 +54,18 @@ def test_gym_make_takes_dict_or_config_and_rejects_bad_ones():
     assert env.unwrapped.config.n_adversaries == 3
     cfg = ScenarioConfig(adversary_lane_change_prob=0.0)
     assert gym.make(advdrive.ENV_ID, config=cfg).unwrapped.config is cfg
-    with pytest.raises(ValueError, match="unknown ScenarioConfig key 'lanes'"):
+    with pytest.raises(ValueError, match="unknown ScenarioConfig field 'lanes'"):
         gym.make(advdrive.ENV_ID, config={"lanes": 3})
     with pytest.raises(ValueError, match="config must be a ScenarioConfig, a dict or None"):
         gym.make(advdrive.ENV_ID, config=[("n_lanes", 3)])
-    with pytest.raises(ValueError, match="unknown ScenarioConfig key"):
+    with pytest.raises(ValueError, match="unknown ScenarioConfig field"):
         gym.make_vec(advdrive.ENV_ID, num_envs=2, vectorization_mode="vector_entry_point", config={"typo": 1})
 
 
 def test_replace_validates():
     cfg = ScenarioConfig().replace(n_lanes=5)
     assert cfg.n_lanes == 5
-    with pytest.raises(ValueError, match="unknown ScenarioConfig key"):
+    with pytest.raises(ValueError, match="unknown ScenarioConfig field"):
         ScenarioConfig().replace(nlanes=5)
     with pytest.raises(ValueError, match="n_lanes must be in"):
         ScenarioConfig().replace(n_lanes=0)

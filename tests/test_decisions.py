@@ -50,8 +50,7 @@ def test_a_decision_interval_below_one_is_refused():
 
 
 def test_a_trained_agent_decides_at_episode_steps_0_k_2k_when_tested(tmp_path):
-    from advdrive.agents import DQNConfig, train
-    from advdrive.agents.policy import GreedyAgent
+    from advdrive.agents import DQNConfig, GreedyAgent, train
 
     train(DQNConfig(agent="ours-p1", decision_interval=K, episodes=6, num_envs=2, buffer_size=1000,
                     learning_starts=50), tmp_path, progress=False)

@@ -11,17 +11,14 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from advdrive.agents import DQNConfig, Trainer, load_model, train, train_seeds
-from advdrive.agents.dqn import (
-    ReplayBuffer,
-    StackedQ,
-    check_memory,
-    dqn_update,
-    epsilon_at,
-    fresh_networks,
-    make_optimizer,
-    q_network,
-    td_targets,
-)
+from advdrive.agents.networks import StackedQ, fresh_networks, q_network
+from advdrive.agents.replay import ReplayBuffer, sample_stacked
+from advdrive.agents.runs import check_memory
+from advdrive.agents.update import dqn_update, epsilon_at, td_targets
+
+
+def make_optimizer(online, cfg):
+    return torch.optim.Adam(online.parameters, lr=cfg.learning_rate, fused=True)
 
 
 def _stack(*nets):
@@ -205,11 +202,11 @@ def test_replay_samples_only_real_consecutive_transitions(n_envs, capacity, step
                 (1000.0 * (t + 1) + envs).astype(np.float32)[:, None])
     if len(buf) == 0:
         return
-    batch = buf.sample(64, rng)
-    obs, nxt = batch["obs"].numpy()[:, 0], batch["next_obs"].numpy()[:, 0]
+    batch = sample_stacked([buf], [rng], 64)  # the sampler training uses
+    obs, nxt = batch["obs"][0].numpy()[:, 0], batch["next_obs"][0].numpy()[:, 0]
     t, e = (obs // 1000).astype(int), (obs % 1000).astype(int)
     np.testing.assert_array_equal(nxt, obs + 1000.0)
-    np.testing.assert_array_equal(batch["rewards"].numpy(), t)
+    np.testing.assert_array_equal(batch["rewards"][0].numpy(), t)
     assert all(valid_flags[(ti, ei)] for ti, ei in zip(t, e, strict=False))
     assert t.min() >= steps - (buf.rows - 1), "sampled a transition older than the capacity"
 

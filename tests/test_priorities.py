@@ -5,8 +5,8 @@ import torch
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from advdrive.agents.dqn import ReplayBuffer, sample_stacked
 from advdrive.agents.priorities import SumTree
+from advdrive.agents.replay import ReplayBuffer, sample_stacked
 
 
 @settings(max_examples=60, deadline=None)
@@ -41,14 +41,14 @@ def _buffer(priorities):
 def test_transitions_are_replayed_in_proportion_to_their_priority():
     replay = _buffer([1.0, 3.0, 6.0])
     rng = np.random.default_rng(0)
-    rows = np.concatenate([replay.sample_prioritized(32, rng, beta=0.0)[0] for _ in range(300)])
+    rows = np.concatenate([replay.draw_prioritized(32, rng, beta=0.0)[0] for _ in range(300)])
     share = np.bincount(rows, minlength=3) / len(rows)
     assert np.allclose(share, [0.1, 0.3, 0.6], atol=0.01)
 
 
 def test_importance_weights_are_n_p_to_the_minus_beta_scaled_to_one():
     replay = _buffer([1.0, 3.0, 6.0])
-    rows, envs, weights = replay.sample_prioritized(64, np.random.default_rng(1), beta=0.5)
+    rows, envs, weights = replay.draw_prioritized(64, np.random.default_rng(1), beta=0.5)
     expected = (3 * np.array([0.1, 0.3, 0.6])[rows]) ** -0.5
     assert np.allclose(weights, expected / expected.max(), rtol=1e-5) and weights.max() == 1.0
 

@@ -7,7 +7,9 @@ import matplotlib.image
 import pytest
 
 from advdrive.config import ScenarioConfig
-from advdrive.experiment import METHOD_ORDER, Budget, reproduce
+from advdrive.experiment import Budget
+from advdrive.policies import METHOD_ORDER
+from advdrive.sweep.reproduce import reproduce
 
 SHORT = ScenarioConfig(max_steps=400)  # an untrained agent may dawdle: cap its episodes
 

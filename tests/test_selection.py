@@ -7,9 +7,10 @@ import torch
 
 from advdrive.agents import DQNConfig, load_model
 from advdrive.agents.checkpoint import SELECTED_FILE, snapshots
-from advdrive.agents.dqn import TRAIN_SEED_BASE, _normal_config
-from advdrive.agents.selection import SELECTION_SEED, train_and_select
-from advdrive.sweep.jobs import MAX_SEED, TEST_SEED_STRIDE, VALIDATION_SEED, make_specs
+from advdrive.agents.config import normal_config as _normal_config
+from advdrive.seeds import SELECTION
+from advdrive.selection import train_and_select
+from advdrive.sweep.jobs import make_specs
 from advdrive.sweep.runner import finished_jobs, result_path
 
 TINY = {"agent": "primitive", "episodes": 12, "snapshot_every": 4, "select_episodes": 8, "learning_starts": 100,
@@ -24,7 +25,7 @@ def test_the_best_snapshot_on_the_selection_seeds_becomes_the_runs_model(tmp_pat
     rows = selection["candidates"]
     assert [r["episodes"] for r in rows] == [4, 8, 12]  # the last snapshot is the final weights
     best = max(rows, key=lambda r: (r["success_pct"] - r["collision_pct"], r["episodes"]))
-    assert selection["selected"] == best and selection["seed"] == SELECTION_SEED
+    assert selection["selected"] == best and selection["seed"] == SELECTION.base
     assert (tmp_path / SELECTED_FILE).read_bytes() == (tmp_path / best["file"]).read_bytes()
     chosen, _ = load_model(tmp_path)  # a run directory means its selected model
     snapshot, _ = load_model(tmp_path / best["file"])
@@ -35,13 +36,6 @@ def test_the_best_snapshot_on_the_selection_seeds_becomes_the_runs_model(tmp_pat
     before = (tmp_path / "selection.json").stat().st_mtime_ns
     train_and_select([cfg], [tmp_path])  # a rerun of a finished, selected run changes nothing
     assert (tmp_path / "selection.json").stat().st_mtime_ns == before
-
-
-def test_selection_seeds_are_apart_from_training_validation_and_test_seeds():
-    highest_test = 10_000 + TEST_SEED_STRIDE * MAX_SEED + 64
-    highest_training = TRAIN_SEED_BASE + 8 * MAX_SEED + 8
-    highest_validation = VALIDATION_SEED + TEST_SEED_STRIDE * MAX_SEED + 64
-    assert max(highest_test, highest_training, highest_validation) < SELECTION_SEED
 
 
 def test_a_run_saved_before_a_field_existed_resumes_with_that_field_at_its_default():

@@ -16,13 +16,14 @@ from pathlib import Path
 import matplotlib.image
 import pytest
 
-from advdrive.agents.dqn import DQNConfig, read_log, train
+from advdrive.agents import DQNConfig, read_log, train
 from advdrive.config import ScenarioConfig
-from advdrive.experiment import Budget, train_and_test
+from advdrive.experiment import Budget
+from advdrive.stats import bootstrap_ci, describe, iqm
 from advdrive.sweep import LocalBackend, make_backend, make_specs, run_group, run_sweep, write_summary
 from advdrive.sweep.cli import register
+from advdrive.sweep.reproduce import reproduce
 from advdrive.sweep.runner import failed_path, result_path, run_path
-from advdrive.sweep.stats import bootstrap_ci, describe, iqm
 
 # Tiny on purpose: untrained agents must not run 8,000-step episodes, and the buffer is small so that
 # learning starts within 20 episodes; frequent checkpoints give a killed training something to resume.
@@ -246,12 +247,16 @@ def test_bootstrap_ci_hand_computed():
 
 
 # ---- reproduce uses the local backend ----------------------------------------------------------
-def test_train_and_test_runs_on_the_local_pool(tmp_path):
+def test_reproduce_runs_its_jobs_through_the_sweep_on_the_local_pool(tmp_path):
     budget = Budget("tiny", 20, 5)
-    runs, evals = train_and_test(["primitive", "ours-p1"], ["p1"], budget, [0, 1], tmp_path, SHORT, workers=2,
-                                 progress=False)
-    assert set(runs) == {(a, s) for a in ("primitive", "ours-p1") for s in (0, 1)}
-    assert [len(evals[m]) for m in ("primitive", "ours-p1", "p1")] == [2, 2, 1]
-    assert all(len(r.per_episode["outcome"]) == 5 for rs in evals.values() for r in rs)
+    reproduce(budget=budget, seeds=[0, 1], out_dir=tmp_path / "out", runs_dir=tmp_path / "runs", workers=2,
+              scenario=SHORT, progress=False)
+    evals = json.loads((tmp_path / "out" / "evaluations.json").read_text())
+    assert [len(evals[m]) for m in ("primitive", "ours-p1", "ours-p3", "p1", "p2", "p3")] == [2, 2, 2, 1, 1, 1]
+    assert all(len(r["per_episode"]["outcome"]) == 5 for rs in evals.values() for r in rs)
+    results = sorted(p.relative_to(tmp_path / "runs" / "tiny") for p in (tmp_path / "runs" / "tiny").rglob("*.json")
+                     if "results" in p.parts)
+    assert len(results) == 3 * 2 + 3  # a result file per job: a rerun skips them
     train(DQNConfig(agent="primitive", seed=0, episodes=20, scenario=SHORT), tmp_path / "alone", progress=False)
-    assert read_log(runs[("primitive", 0)]) == read_log(tmp_path / "alone")  # the pool trains as a plain call does
+    alone = read_log(tmp_path / "alone")
+    assert read_log(tmp_path / "runs" / "tiny" / "primitive-seed0") == alone  # the pool trains as a plain call does

@@ -70,9 +70,8 @@ def cmd_evaluate(args: argparse.Namespace) -> int:
 
 
 def cmd_train(args: argparse.Namespace) -> int:
-    from .agents import DQNConfig
-    from .agents.dqn import preset, preset_scenario, seed_dirs
-    from .agents.selection import train_and_select
+    from .agents import DQNConfig, preset, preset_scenario, seed_dirs
+    from .selection import train_and_select
 
     seeds = args.seeds if args.seeds is not None else [args.seed]
     hp = DQNConfig.overrides_from(args.hp)
@@ -103,18 +102,23 @@ def cmd_train(args: argparse.Namespace) -> int:
 
 
 def cmd_reproduce(args: argparse.Namespace) -> int:
-    from .agents.dqn import preset_scenario
-    from .experiment import reproduce
+    from .agents import preset_scenario
+    from .experiment import table1_markdown
+    from .sweep.backends import make_backend
+    from .sweep.reproduce import reproduce
 
     out = args.out or ("results/full" if args.full else "results")
     check_writable(out, directory=True)
     check_writable(args.runs, directory=True, option="--runs")
     scenario = ScenarioConfig.from_overrides(args.set, base=preset_scenario(args.preset))
-    table = reproduce(full=args.full, seeds=list(range(args.seeds)), out_dir=out, runs_dir=args.runs,
-                      workers=args.workers, human_records=args.human, scenario=scenario,
-                      group_size=args.group_size, preset_name=args.preset)
-    from .experiment import table1_markdown
-
+    backend = make_backend(ray=True, address=args.address, workers=args.workers) if args.ray else None
+    try:
+        table = reproduce(full=args.full, seeds=list(range(args.seeds)), out_dir=out, runs_dir=args.runs,
+                          workers=args.workers, human_records=args.human, scenario=scenario,
+                          group_size=args.group_size, preset_name=args.preset, backend=backend)
+    finally:
+        if backend is not None:
+            backend.close()
     print(table1_markdown(table))
     print(f"wrote {out}/table1.md (.csv, .json), {out}/figure2.png (.csv) in "
           f"{table['wall_s']['total'] / 60:.1f} min")
@@ -122,7 +126,8 @@ def cmd_reproduce(args: argparse.Namespace) -> int:
 
 
 def build_parser() -> argparse.ArgumentParser:
-    from .policies import SCRIPTED_POLICIES, TEST_SEED, names
+    from .policies import SCRIPTED_POLICIES, names
+    from .seeds import TEST
 
     parser = _Parser(prog="advdrive", description=__doc__)
     sub = parser.add_subparsers(dest="command", required=True)
@@ -140,7 +145,7 @@ def build_parser() -> argparse.ArgumentParser:
     ev.add_argument("--policy", required=True,
                     help=f"one or more, comma-separated, of {', '.join(names())}")
     ev.add_argument("--episodes", type=positive_int, default=1000)
-    ev.add_argument("--seed", type=non_negative_int, default=TEST_SEED,
+    ev.add_argument("--seed", type=non_negative_int, default=TEST.base,
                     help="first env seed (test seeds, apart from training's)")
     ev.add_argument("--num-envs", type=positive_int, default=64)
     ev.add_argument("--set", action="append", default=[], metavar="KEY=VALUE", help="override a ScenarioConfig field")
@@ -149,9 +154,8 @@ def build_parser() -> argparse.ArgumentParser:
                     "(primitive, ours-p1, ours-p3): its directory or model.safetensors")
     ev.set_defaults(func=cmd_evaluate)
 
-    from .agents import AGENTS
-    from .agents.dqn import PRESETS
-    from .agents.groups import DEFAULT_GROUP_SIZE
+    from .agents import AGENTS, PRESETS
+    from .sweep.groups import DEFAULT_GROUP_SIZE
 
     tr = sub.add_parser("train", help="train a DQN agent (resumes when RUN_DIR holds a checkpoint)")
     tr.add_argument("--agent", required=True, choices=list(AGENTS))
@@ -180,6 +184,9 @@ def build_parser() -> argparse.ArgumentParser:
                     help="learner settings: the paper's (default) or the tuned ones (docs/learning.md)")
     rp.add_argument("--group-size", type=positive_int, default=DEFAULT_GROUP_SIZE,
                     help=f"seeds of an agent stacked in one process, at most (default {DEFAULT_GROUP_SIZE})")
+    rp.add_argument("--ray", action="store_true", help="run the jobs as Ray tasks (pip install 'advdrive[ray]')")
+    rp.add_argument("--address", help="the Ray cluster to join (with --ray; default: $RAY_ADDRESS, else a Ray "
+                    "instance started here)")
     rp.add_argument("--human", default="results/human/sessions.jsonl", help="recorded human sessions, if any")
     rp.add_argument("--set", action="append", default=[], metavar="KEY=VALUE", help="override a ScenarioConfig field")
     rp.set_defaults(func=cmd_reproduce)

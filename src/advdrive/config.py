@@ -8,22 +8,19 @@ rejects unknown keys, so a typo is an error rather than a silently ignored setti
 from __future__ import annotations
 
 import dataclasses
-import difflib
 import math
 from collections.abc import Mapping
 from dataclasses import dataclass, field
 from typing import Any
 
+from .settings import check_fields, from_mapping, parse_pairs, require, setting
+
 MPS_TO_KMH = 3.6  # m/s -> km/h
 KMH = 1.0 / MPS_TO_KMH  # km/h -> m/s
 
 
-def _spec(default, lo, hi, doc, *, lo_open=False, integer=False):
-    """A dataclass field carrying its allowed range, so validation and docs share one source."""
-    return field(
-        default=default,
-        metadata={"range": (lo, hi), "lo_open": lo_open, "integer": integer, "doc": doc},
-    )
+# A field with its allowed range, so validation and docs share one source (advdrive.settings).
+_spec = setting
 
 
 @dataclass(frozen=True)
@@ -96,8 +93,7 @@ class ScenarioConfig:
                "overlaps, the ego included; the grid becomes (2, grid_lanes, rows)"})
 
     def __post_init__(self) -> None:
-        for f in dataclasses.fields(self):
-            _check_field(f, getattr(self, f.name))
+        check_fields(self)
         _require(self.n_adversaries <= self.n_others, "n_adversaries",
                  f"must be <= n_others ({self.n_others}), got {self.n_adversaries}")
         _require(self.spawn_speed_min_kmh <= self.spawn_speed_max_kmh, "spawn_speed_min_kmh",
@@ -131,36 +127,12 @@ class ScenarioConfig:
     def from_overrides(cls, pairs: list[str], base: dict[str, Any] | None = None) -> ScenarioConfig:
         """``["n_lanes=5", "show_ego_in_grid=false"]`` (``--set`` options) -> a validated config; the
         pairs go on top of ``base`` (a learner preset's observation settings)."""
-        types = {f.name: f.type for f in dataclasses.fields(cls)}
-        values: dict[str, Any] = dict(base or {})
-        for pair in pairs:
-            key, sep, raw = pair.partition("=")
-            if not sep:
-                raise ValueError(f"--set takes KEY=VALUE, got {pair!r}")
-            kind = types.get(key)
-            if kind is None:  # let from_dict name the closest keys
-                values[key] = raw
-            elif kind in ("bool", bool):
-                if raw.lower() not in ("true", "false", "1", "0"):
-                    raise ValueError(f"--set {key} takes true or false, got {raw!r}")
-                values[key] = raw.lower() in ("true", "1")
-            else:
-                try:
-                    values[key] = int(raw) if kind in ("int", int) else float(raw)
-                except ValueError:
-                    raise ValueError(f"--set {key} takes a number, got {raw!r}") from None
-        return cls.from_dict(values)
+        return cls.from_dict({**(base or {}), **parse_pairs(cls, pairs, "--set")})
 
     @classmethod
     def from_dict(cls, values: Mapping[str, Any]) -> ScenarioConfig:
         """Build from a mapping; unknown keys raise ``ValueError`` with the closest field names."""
-        known = {f.name for f in dataclasses.fields(cls)}
-        for key in values:
-            if key not in known:
-                close = difflib.get_close_matches(str(key), sorted(known), n=3)
-                hint = f"; did you mean {', '.join(close)}?" if close else ""
-                raise ValueError(f"unknown ScenarioConfig key {key!r}{hint} Allowed keys: {', '.join(sorted(known))}")
-        return cls(**dict(values))
+        return from_mapping(cls, values)
 
     @classmethod
     def coerce(cls, config: ScenarioConfig | Mapping[str, Any] | None) -> ScenarioConfig:
@@ -198,22 +170,4 @@ class ScenarioConfig:
 
 
 def _require(ok: bool, name: str, message: str) -> None:
-    if not ok:
-        raise ValueError(f"ScenarioConfig.{name} {message}")
-
-
-def _check_field(f: dataclasses.Field, value: Any) -> None:
-    if f.type in ("bool", bool):
-        _require(isinstance(value, bool), f.name, f"must be True or False, got {value!r}")
-        return
-    lo, hi = f.metadata["range"]
-    integer = f.metadata["integer"]
-    if integer:
-        _require(isinstance(value, int) and not isinstance(value, bool), f.name,
-                 f"must be an integer in [{lo}, {hi}], got {value!r}")
-    else:
-        _require(isinstance(value, (int, float)) and not isinstance(value, bool) and math.isfinite(value),
-                 f.name, f"must be a finite number in [{lo}, {hi}], got {value!r}")
-    left = "(" if f.metadata["lo_open"] else "["
-    inside = (value > lo if f.metadata["lo_open"] else value >= lo) and value <= hi
-    _require(inside, f.name, f"must be in {left}{lo}, {hi}], got {value!r}")
+    require(ok, f"ScenarioConfig.{name}", message)

@@ -9,7 +9,7 @@ terminal step is copied and put back at the end of the decision, and its reward 
 and including the terminal step. The next decision of that row is Gymnasium's NEXT_STEP autoreset:
 one simulator step that starts the new episode (reward 0, the action ignored), and the row is put
 back to that first state again, so every episode's first decision is taken at its step 0, and the
-decisions of an episode fall at its steps 0, k, 2k, ... (as :class:`advdrive.agents.policy.GreedyAgent`
+decisions of an episode fall at its steps 0, k, 2k, ... (as :class:`advdrive.agents.GreedyAgent`
 decides when testing).
 """
 

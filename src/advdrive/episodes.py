@@ -4,7 +4,7 @@ With NEXT_STEP, the step after an env's episode ends resets that env: its action
 reward is 0, and it belongs to no episode. :class:`EpisodeBook` keeps each env's running sums of
 the current episode and knows which steps are such autoresets; test episodes
 (:func:`advdrive.evaluation.run_episodes`), recorded traces (:func:`advdrive.media.rollout.run_traces`)
-and training (:class:`advdrive.agents.dqn.Trainer`) all count episodes with it.
+and training (:class:`advdrive.agents.Trainer`) all count episodes with it.
 """
 
 from __future__ import annotations

@@ -7,6 +7,7 @@ Episodes are split over ``num_envs`` envs in fixed quotas (env i runs its own ep
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 from dataclasses import asdict, dataclass, field
 from typing import Any
 
@@ -17,30 +18,11 @@ from tqdm.auto import tqdm
 from . import ENV_ID
 from .config import ScenarioConfig
 from .episodes import EpisodeBook
-from .policies import SCRIPTED_POLICIES, Policy  # noqa: F401  (re-exported: scripted drivers live there)
-from .sim.layout import OUTCOME_NAMES
+from .stats import OUTCOMES, Rate
 
-OUTCOMES = tuple(name for name in OUTCOME_NAMES if name is not None)
-
-
-@dataclass
-class Rate:
-    """A proportion with its 95% Wilson score interval."""
-
-    rate: float
-    low: float
-    high: float
-    count: int
-    n: int
-
-    @classmethod
-    def of(cls, count: int, n: int, z: float = 1.959963984540054) -> Rate:
-        if n == 0:
-            return cls(math.nan, math.nan, math.nan, 0, 0)
-        p = count / n
-        centre = (p + z * z / (2 * n)) / (1 + z * z / n)
-        half = z * math.sqrt(p * (1 - p) / n + z * z / (4 * n * n)) / (1 + z * z / n)
-        return cls(p, max(0.0, centre - half), min(1.0, centre + half), count, n)
+# A batch policy maps (observations (n, 5, 100), infos, rng) to actions (n,) in 0..3. Which policies
+# exist is the registry's business (advdrive.policies); evaluation takes any.
+Policy = Callable[[np.ndarray, dict, np.random.Generator], np.ndarray]
 
 
 @dataclass
@@ -85,7 +67,7 @@ def run_episodes(
     """Run ``episodes`` test episodes of ``policy`` and summarise them.
 
     A policy with ``action_names`` and ``last_chosen`` (an agent with options, see
-    :class:`advdrive.agents.policy.GreedyAgent`) also gets the share of each chosen action."""
+    :class:`advdrive.agents.GreedyAgent`) also gets the share of each chosen action."""
     if episodes < 1:
         raise ValueError(f"episodes must be >= 1, got {episodes}")
     config = config or ScenarioConfig()

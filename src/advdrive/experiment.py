@@ -1,30 +1,22 @@
-"""The paper's experiment end to end (``advdrive reproduce``): train the agents, test them and the
-planners on held-out seeds, and write Table 1 and Figure 2 with our figures beside the paper's.
-
-Runs live in ``runs_dir/<budget>/<agent>-seed<S>/`` and resume when rerun, so an interrupted
-reproduce picks up where it stopped and a finished one only re-evaluates.
+"""The paper's Table 1 and Figure 2, rendered from test results and training logs with our figures
+beside the paper's. Running the experiment is the sweep's (:mod:`advdrive.sweep.reproduce`).
 """
 
 from __future__ import annotations
 
 import csv
 import io
-import json
-import os
-import time
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
-from .agents.dqn import AGENTS, DQNConfig, preset, preset_scenario
-from .agents.groups import DEFAULT_GROUP_SIZE, check_concurrent_memory, seed_groups, train_group
-from .config import ScenarioConfig
-from .curves import learning_curves
-from .evaluation import OUTCOMES, EvaluationResult, Rate, run_episodes
-from .files import save_figure_atomic, write_text_atomic
-from .policies import METHOD_ORDER, TEST_SEED, load_agent, planner_policy
+from . import seeds
+from .evaluation import EvaluationResult
+from .files import save_figure_atomic
+from .policies import METHOD_ORDER
+from .stats import pooled
 
 # Table 1 of the paper: collision %, success %, average speed (km/h)
 PAPER_TABLE1: dict[str, tuple[float, float, float]] = {
@@ -54,108 +46,22 @@ def run_dir_of(runs_dir: Path, budget: Budget, agent: str, seed: int, preset_nam
     return Path(runs_dir) / folder / f"{agent}-seed{seed}"
 
 
-def train_and_test(agents: list[str], planners: list[str], budget: Budget, seeds: list[int], runs_dir: Path,
-                   scenario: ScenarioConfig, workers: int, progress: bool = True,
-                   group_size: int = DEFAULT_GROUP_SIZE,
-                   preset_name: str = "paper") -> tuple[dict[tuple[str, int], Path],
-                                                                  dict[str, list[EvaluationResult]]]:
-    """Train every (agent, seed) and test it, and test every planner, as jobs of the sweep's local
-    backend, ``workers`` processes at a time (one core each). The seeds of an agent train stacked in
-    one job, at most ``group_size`` at a time (:mod:`advdrive.agents.groups`), and that job tests them
-    too; training resumes finished work. A failed job does not stop the others; the first failure is
-    raised once they have finished. Returns the run directories and one test result per seed."""
-    from .sweep.backends import JobFailure, LocalBackend, TrainingProgress
-
-    keys = [(a, s) for a in agents for s in seeds]
-    run_dirs = {k: run_dir_of(runs_dir, budget, *k, preset_name) for k in keys}
-    cfgs = {k: DQNConfig(**preset(preset_name), agent=k[0], seed=k[1], episodes=budget.train_episodes,
-                         scenario=scenario) for k in keys}
-    groups = seed_groups([a for a, _ in keys], group_size)
-    if groups:
-        check_concurrent_memory(cfgs[keys[0]], groups, workers)
-    groups.sort(key=len, reverse=True)  # the longest jobs first: the pool then waits least at the end
-    tasks = [{"agent": keys[g[0]][0], "cfgs": [cfgs[keys[i]].to_dict() for i in g],
-              "run_dirs": [str(run_dirs[keys[i]]) for i in g]} for g in groups]
-    tasks += [{"planner": p} for p in planners]
-    common = {"episodes": budget.test_episodes, "scenario": scenario.to_dict()}
-    bar = TrainingProgress(budget.train_episodes * len(keys), enabled=progress,
-                           desc=f"training {len(keys)} runs in {len(groups)} job(s)")
-    failures: list[JobFailure] = []
-    tested: dict[int, list[dict]] = {}
-    for index, outcome in LocalBackend(workers).run(_train_and_test_job, [({**t, **common},) for t in tasks],
-                                                    on_progress=bar):
-        if isinstance(outcome, JobFailure):
-            failures.append(outcome)
-        else:
-            tested[index] = outcome
-    bar.close()
-    if failures:
-        first = failures[0]
-        if first.exception is not None:
-            raise first.exception from RuntimeError(f"in the worker:\n{first.traceback}")
-        raise RuntimeError(f"training or testing failed: {first.error}\n{first.traceback}")
-    evals: dict[tuple[str, int], EvaluationResult] = {}
-    for index, task in enumerate(tasks):
-        names = [(task["agent"], c["seed"]) for c in task["cfgs"]] if "agent" in task else [(task["planner"], 0)]
-        evals.update({name: EvaluationResult.from_dict(r) for name, r in zip(names, tested[index], strict=True)})
-    by_method: dict[str, list[EvaluationResult]] = {}
-    for (method, _), result in sorted(evals.items(), key=lambda kv: kv[0][1]):
-        by_method.setdefault(method, []).append(result)
-    return run_dirs, {m: by_method[m] for m in [*agents, *planners]}
-
-
-def _train_and_test_job(task: dict[str, Any], report=None) -> list[dict[str, Any]]:
-    """A backend job: train a seed group and test each of its runs, or test one planner. Every
-    method meets the same test episodes (env seeds from TEST_SEED)."""
-    scenario = ScenarioConfig.from_dict(task["scenario"])
-    if "planner" in task:
-        policies = [planner_policy(task["planner"], scenario)]
-        method = task["planner"]
-    else:
-        train_group(task["cfgs"], task["run_dirs"], report)
-        policies = [load_agent(d, expect_agent=task["agent"]) for d in task["run_dirs"]]
-        method = task["agent"]
-    episodes = task["episodes"]
-    return [run_episodes(p, episodes, seed=TEST_SEED, num_envs=min(64, episodes), config=scenario,
-                         policy_name=method, progress=False).to_dict() for p in policies]
-
-
 # ---- Table 1 -----------------------------------------------------------------------------
-def pooled(results: list[EvaluationResult]) -> dict[str, Any]:
-    """One method's figures over all its test episodes (all seeds pooled) with 95% intervals."""
-    outcomes = [o for r in results for o in r.per_episode["outcome"]]
-    speeds = np.array([v for r in results for v in r.per_episode["mean_speed_kmh"]])
-    n = len(outcomes)
-    sem = speeds.std(ddof=1) / np.sqrt(n) if n > 1 else float("nan")
-    row = {"episodes": n, "seeds": len(results)}
-    for outcome in OUTCOMES:
-        rate = Rate.of(outcomes.count(outcome), n)
-        row[outcome] = {"rate": 100 * rate.rate, "low": 100 * rate.low, "high": 100 * rate.high}
-    mean = float(speeds.mean())
-    row["speed"] = {"rate": mean, "low": mean - 1.96 * sem, "high": mean + 1.96 * sem}
-    shares = [r.chosen_actions for r in results if r.chosen_actions]
-    if shares:
-        row["chosen_actions"] = {k: float(np.mean([s[k] for s in shares])) for k in shares[0]}
-    row["over_seeds"] = over_seeds(results)
-    return row
+def human_row(path: str | Path | None) -> dict[str, Any] | None:
+    """The human column, from recorded sessions (``advdrive play``) when there are any."""
+    if path is None or not Path(path).exists():
+        return None
+    from .human import human_index_row
 
-
-def over_seeds(results: list[EvaluationResult]) -> dict[str, dict[str, Any]]:
-    """Each metric per seed, with its mean and IQM over seeds and their bootstrap intervals (as the
-    sweep reports them: the spread between training runs, which pooling episodes hides)."""
-    from .sweep.stats import describe
-
-    out = {o: describe([100 * r.rates[o].rate for r in results]) for o in OUTCOMES}
-    out["speed"] = describe([r.mean_speed_kmh for r in results])
-    return out
+    return human_index_row(path)
 
 
 def table1(evals: dict[str, list[EvaluationResult]], human: dict[str, Any] | None, budget: Budget) -> dict[str, Any]:
-    rows = {m: pooled(evals[m]) for m in METHOD_ORDER if m in evals}
+    rows = {m: pooled([r.to_dict() for r in evals[m]]) for m in METHOD_ORDER if m in evals}
     if human is not None:
         rows["human"] = human
     return {"budget": budget.name, "train_episodes": budget.train_episodes, "test_episodes": budget.test_episodes,
-            "test_seed": TEST_SEED, "methods": {m: rows[m] for m in METHOD_ORDER if m in rows},
+            "test_seed": seeds.TEST.base, "methods": {m: rows[m] for m in METHOD_ORDER if m in rows},
             "paper": {m: dict(zip(("collision", "success", "speed"), v, strict=True)) for m, v in PAPER_TABLE1.items()}}
 
 
@@ -237,7 +143,8 @@ def figure2(curves: list[dict[str, Any]], path: Path, budget: Budget) -> None:
     axes[1].set(xlabel="training episodes / 50", ylabel="mean reward in the past 50 episodes", title="Reward")
     for ax in axes:
         ax.grid(alpha=0.3)
-        ax.legend()
+        if ax.get_legend_handles_labels()[0]:  # no curve yet under one block of episodes
+            ax.legend()
     fig.suptitle(f"Learning curves ({budget.name} budget; the paper's Figure 2)")
     save_figure_atomic(fig, path)
 
@@ -249,48 +156,3 @@ def curves_csv(curves: list[dict[str, Any]]) -> str:
     w.writeheader()
     w.writerows(curves)
     return buf.getvalue()
-
-
-# ---- the whole job -----------------------------------------------------------------------
-def reproduce(*, full: bool = False, seeds: list[int] | None = None, out_dir: str | Path = "results",
-              runs_dir: str | Path = "runs", workers: int | None = None, budget: Budget | None = None,
-              human_records: str | Path | None = None, scenario: ScenarioConfig | None = None,
-              progress: bool = True, group_size: int = DEFAULT_GROUP_SIZE,
-              preset_name: str = "paper") -> dict[str, Any]:
-    """Train the three agents (with the learner preset ``preset_name``), test them and P1-P3, write
-    Table 1 and Figure 2 under ``out_dir``."""
-    started = time.monotonic()
-    budget = budget or Budget.named(full)
-    seeds = seeds or [0]
-    scenario = scenario or ScenarioConfig()
-    out_dir = Path(out_dir)
-    n_jobs = len(seed_groups([a for a in AGENTS for _ in seeds], group_size)) + len(PLANNER_METHODS)
-    workers = workers or min(n_jobs, os.cpu_count() or 1)
-    run_dirs, evals = train_and_test(list(AGENTS), list(PLANNER_METHODS), budget, seeds, Path(runs_dir), scenario,
-                                     workers, progress, group_size, preset_name)
-    human = _human_row(human_records)
-    table = table1(evals, human, budget)
-    table["seeds"] = len(seeds)
-    table["preset"] = {"name": preset_name, "overrides": preset(preset_name),
-                       "scenario": preset_scenario(preset_name)}
-    table["wall_s"] = {"train_and_test": time.monotonic() - started}
-    curves = learning_curves(run_dirs)
-    out_dir.mkdir(parents=True, exist_ok=True)
-    write_text_atomic(out_dir / "table1.md", table1_markdown(table))
-    write_text_atomic(out_dir / "table1.csv", table1_csv(table))
-    write_text_atomic(out_dir / "table1.json", json.dumps(table, indent=2))
-    write_text_atomic(out_dir / "figure2.csv", curves_csv(curves))
-    write_text_atomic(out_dir / "evaluations.json",  # every test episode, for checking the table
-                      json.dumps({m: [r.to_dict() for r in rs] for m, rs in evals.items()}))
-    figure2(curves, out_dir / "figure2.png", budget)
-    table["wall_s"]["total"] = time.monotonic() - started
-    return table
-
-
-def _human_row(path: str | Path | None) -> dict[str, Any] | None:
-    """The human column, from recorded sessions (``advdrive play``) when there are any."""
-    if path is None or not Path(path).exists():
-        return None
-    from .human import human_index_row
-
-    return human_index_row(path)

@@ -2,23 +2,21 @@
 
 ``resolve(name, scenario, checkpoint)`` is the one mapping from a method name to a batch policy,
 used by ``evaluate``, ``record``, ``explain``, ``reproduce`` and ``sweep``; adding a policy means
-adding it here. Also the test seed base that every held-out evaluation starts from.
+adding it here. It sits above evaluation, which takes any policy and names none.
 """
 
 from __future__ import annotations
 
-from collections.abc import Callable
 from pathlib import Path
 
 import numpy as np
 
+from .agents import AGENTS, GreedyAgent
 from .config import ScenarioConfig
+from .evaluation import Policy
+from .planners import PLANNERS, make_planner
 from .sim.layout import ACCELERATE, NO_ACTION, SWITCH_RIGHT
 
-# A batch policy maps (observations (n, 5, 100), infos, rng) to actions (n,) in 0..3.
-Policy = Callable[[np.ndarray, dict, np.random.Generator], np.ndarray]
-
-TEST_SEED = 10_000  # test env seeds 10,000 + i; training envs use 1,000,000 + ... (agents.dqn)
 # Table 1's rows, in the paper's order
 METHOD_ORDER = ("ours-p1", "ours-p3", "primitive", "human", "p1", "p2", "p3")
 
@@ -47,8 +45,6 @@ SCRIPTED_POLICIES: dict[str, Policy] = {
 
 def planner_policy(name: str, scenario: ScenarioConfig) -> Policy:
     """Planner ``name`` (p1, p2, p3) as a batch policy: its suggestion for every env, every step."""
-    from .planners import make_planner
-
     planner = make_planner(name, scenario)
 
     def policy(obs, infos, rng):
@@ -59,14 +55,10 @@ def planner_policy(name: str, scenario: ScenarioConfig) -> Policy:
 
 
 def agent_names() -> list[str]:
-    from .agents.dqn import AGENTS
-
     return list(AGENTS)
 
 
 def planner_names() -> list[str]:
-    from .planners import PLANNERS
-
     return sorted(PLANNERS)
 
 
@@ -76,9 +68,7 @@ def names() -> list[str]:
 
 
 def load_agent(checkpoint: str | Path, expect_agent: str | None = None):
-    """A trained agent's greedy policy (:class:`advdrive.agents.policy.GreedyAgent`) from its run."""
-    from .agents.policy import GreedyAgent
-
+    """A trained agent's greedy policy (:class:`advdrive.agents.GreedyAgent`) from its run."""
     return GreedyAgent.from_checkpoint(checkpoint, expect_agent=expect_agent)
 
 

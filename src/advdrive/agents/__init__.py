@@ -1,7 +1,17 @@
-"""DQN agents with single-step options: ``primitive``, ``ours-p1``, ``ours-p3``."""
+"""DQN agents with single-step options: ``primitive``, ``ours-p1``, ``ours-p3``.
 
+One module per job: :mod:`.config` (settings and presets), :mod:`.networks` (the Q-network),
+:mod:`.replay` (experience replay), :mod:`.update` (the DQN update), :mod:`.trainer` (the loop),
+:mod:`.resume` (a learner's state as named arrays), :mod:`.checkpoint` (the files of a run),
+:mod:`.runs` (training runs as a user starts them) and :mod:`.acting` (a trained agent driving).
+"""
+
+from .acting import GreedyAgent, load_model
 from .checkpoint import CheckpointError, read_log
-from .dqn import AGENTS, DQNConfig, Trainer, load_model, q_network, train, train_seeds
+from .config import AGENTS, PRESETS, DQNConfig, preset, preset_scenario
+from .networks import q_network
+from .runs import seed_dirs, train, train_seeds
+from .trainer import Trainer
 
-__all__ = ["AGENTS", "CheckpointError", "DQNConfig", "Trainer", "load_model", "q_network", "read_log", "train",
-           "train_seeds"]
+__all__ = ["AGENTS", "PRESETS", "CheckpointError", "DQNConfig", "GreedyAgent", "Trainer", "load_model", "preset",
+           "preset_scenario", "q_network", "read_log", "seed_dirs", "train", "train_seeds"]

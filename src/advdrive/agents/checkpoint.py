@@ -1,6 +1,6 @@
 """The files of a training run: safetensors checkpoints (tensors plus JSON metadata, so loading never
 runs code), the run's config and its episode log. This module only reads and writes files; what the
-arrays mean is :mod:`advdrive.agents.dqn`'s business.
+arrays mean is :mod:`advdrive.agents.resume`'s business.
 
 A run directory (one learner, one seed) holds::
 

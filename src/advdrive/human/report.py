@@ -26,7 +26,7 @@ from typing import Any
 
 import numpy as np
 
-from ..evaluation import OUTCOMES, Rate
+from ..stats import OUTCOMES, Rate
 from .records import PROTOCOL, Protocol, read_records
 
 BIAS_NOTE = ("The index keeps each tester's best trial (paper: best of 30), which is biased upward: with 25 "

@@ -11,7 +11,7 @@ from pathlib import Path
 
 from ..arguments import non_negative_int, positive_int
 from ..config import ScenarioConfig
-from ..policies import TEST_SEED
+from ..seeds import TEST
 from ..sim.layout import ACTION_NAMES
 
 DEFAULT_RUNS = Path("runs/full")  # where `advdrive reproduce --full` leaves the agents (seed 0)
@@ -133,7 +133,7 @@ def register(subparsers) -> None:
     rec.add_argument("--episodes", type=positive_int, default=1)
     rec.add_argument("--out", required=True, metavar="FILE.mp4|FILE.gif|FILE.png",
                      help="video, or one still frame (.png) of the first episode")
-    rec.add_argument("--seed", type=non_negative_int, default=TEST_SEED, help="env seed (default: the first test seed)")
+    rec.add_argument("--seed", type=non_negative_int, default=TEST.base, help="env seed (default: the first test seed)")
     rec.add_argument("--every", type=positive_int, help="keep every K-th step (default 1 for mp4, 5 for gif)")
     rec.add_argument("--fps", type=_positive_float, help="frame rate (default: real time, 1 / (0.016 s * every))")
     rec.add_argument("--height", type=positive_int, default=720, help="frame height in pixels (even, >= 240)")
@@ -149,7 +149,7 @@ def register(subparsers) -> None:
     sm.add_argument("--checkpoint", metavar="RUN_DIR",
                     help=f"the agent's training run (default for agents: {DEFAULT_RUNS}/POLICY-seed0)")
     sm.add_argument("--episodes", type=positive_int, default=200, help="episodes to search")
-    sm.add_argument("--seed", type=non_negative_int, default=TEST_SEED, help="first env seed (default: the test seeds)")
+    sm.add_argument("--seed", type=non_negative_int, default=TEST.base, help="first env seed (default: the test seeds)")
     sm.add_argument("--num-envs", type=positive_int, default=8)
     sm.add_argument("--per-kind", type=positive_int, default=1, help="strips to draw per kind of moment")
     sm.add_argument("--kinds", help="comma-separated subset of merge-between,pass,adversary-gap")
@@ -162,7 +162,7 @@ def register(subparsers) -> None:
     ex.add_argument("--checkpoint", required=True, metavar="RUN_DIR")
     ex.add_argument("--out", required=True, metavar="DIR")
     ex.add_argument("--episodes", type=positive_int, default=100, help="episodes to run")
-    ex.add_argument("--seed", type=non_negative_int, default=TEST_SEED, help="first env seed (default: the test seeds)")
+    ex.add_argument("--seed", type=non_negative_int, default=TEST.base, help="first env seed (default: the test seeds)")
     ex.add_argument("--num-envs", type=positive_int, default=8)
     ex.add_argument("--moments", type=positive_int, default=4, help="sampled moments to draw")
     _add_set(ex)

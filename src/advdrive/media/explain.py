@@ -27,14 +27,14 @@ import numpy as np  # noqa: E402
 from matplotlib.colors import Normalize  # noqa: E402
 
 from ..config import ScenarioConfig
-from ..evaluation import Rate  # noqa: E402
-from ..policies import TEST_SEED  # noqa: E402
+from ..seeds import TEST  # noqa: E402
 from ..sim.layout import N_ACTIONS, SWITCH_RIGHT  # noqa: E402
+from ..stats import Rate  # noqa: E402
 from .moments import JUMP_M, lane_changes, nearest_in_lane  # noqa: E402
 from .rollout import Painter, Trace, run_traces  # noqa: E402
 
 if TYPE_CHECKING:
-    from ..agents.policy import GreedyAgent
+    from ..agents import GreedyAgent
 
 WINDOW_S = 1.5
 DISTANCE_EDGES_M = (0, 5, 10, 15, 20, 25, 30, 40, 50, 75, 101)  # centres are at most ~100.6 m apart
@@ -149,7 +149,7 @@ def _ego_relative(w: Window) -> np.ndarray:
 
 # ---- the run ------------------------------------------------------------------------------------
 def explain(agent: GreedyAgent, config: ScenarioConfig, out_dir: str | Path, *, episodes: int = 100,
-            seed: int = TEST_SEED, num_envs: int = 8, moments: int = 4) -> Explanation:
+            seed: int = TEST.base, num_envs: int = 8, moments: int = 4) -> Explanation:
     """Run ``episodes`` greedy episodes of ``agent`` and write the figures into ``out_dir``."""
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)

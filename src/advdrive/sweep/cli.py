@@ -6,9 +6,10 @@ import argparse
 import sys
 from pathlib import Path
 
-from ..agents.groups import DEFAULT_GROUP_SIZE
+from .. import seeds
 from ..arguments import positive_int
 from ..files import check_writable
+from .groups import DEFAULT_GROUP_SIZE
 
 DEFAULT_METHODS = "ours-p1,primitive,p1,p2,p3"
 DEFAULT_PROBS = "0,0.005,0.01,0.02"
@@ -45,15 +46,15 @@ def register(subparsers) -> None:
     sw.add_argument("--group-size", type=positive_int, default=DEFAULT_GROUP_SIZE,
                     help="learning jobs that differ only by seed train stacked in one process, this many at most "
                     f"(default {DEFAULT_GROUP_SIZE}, from benchmarks/train_throughput.py)")
-    sw.add_argument("--split", choices=["test", "validation"], default="test",
+    sw.add_argument("--split", choices=list(seeds.HELD_OUT), default="test",
                     help="held-out env seeds to test on: test (final tables), or validation (for choosing settings: "
-                    "seeds 2,000,000 + 1000 s + i)")
+                    f"seeds {seeds.VALIDATION.base:,} + {seeds.BLOCK} s + i)")
     sw.add_argument("--no-progress", action="store_true", help="no progress bar")
     sw.set_defaults(func=cmd_sweep)
 
 
 def cmd_sweep(args: argparse.Namespace) -> int:
-    from ..agents.dqn import DQNConfig, preset, preset_scenario
+    from ..agents import DQNConfig, preset, preset_scenario
     from ..config import ScenarioConfig
     from .backends import make_backend
     from .jobs import make_specs

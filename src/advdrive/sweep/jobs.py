@@ -1,7 +1,7 @@
 """One sweep job: a (method, seed, adversary probability) triple, and the function that runs it.
 
 A job is a pure function of its spec: training is deterministic per seed and resumes from its run
-directory (:func:`advdrive.agents.dqn.train`), the test episodes are seeded from the spec. So the same
+directory (:func:`advdrive.agents.train_seeds`), the test episodes are seeded from the spec. So the same
 spec gives the same result on any backend, any machine, in any order, and after any interruption.
 """
 
@@ -16,15 +16,12 @@ from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import Any
 
-from ..agents.dqn import AGENTS, DQNConfig
+from .. import seeds
+from ..agents import AGENTS, DQNConfig
 from ..config import ScenarioConfig
 from ..planners import PLANNERS
-from ..policies import METHOD_ORDER, TEST_SEED
+from ..policies import METHOD_ORDER
 
-TEST_SEED_STRIDE = 1_000  # job seed s tests on env seeds TEST_SEED + 1000 s + i, i < 64
-VALIDATION_SEED = 2_000_000  # --split validation: env seeds 2,000,000 + 1000 s + i (past all training seeds)
-SPLITS = ("test", "validation")
-MAX_SEED = 989  # seed 990 would test on 1,000,000+, where training env seeds start (agents.dqn)
 FIXED_DQN_FIELDS = ("agent", "seed", "episodes", "scenario")  # set by the job, not by --hp
 
 
@@ -52,6 +49,7 @@ class JobSpec:
     dqn: dict[str, Any] = field(default_factory=dict)
     curve_block: int = 50  # training episodes per point of the learning curve
     split: str = "test"  # which held-out env seeds the job is tested on: "test", or "validation" for tuning
+    shared_episodes: bool = False  # True: every seed tests on the split's first episodes (reproduce), else its own
 
     @property
     def id(self) -> str:
@@ -67,8 +65,8 @@ class JobSpec:
 
     @property
     def test_seed(self) -> int:
-        base = VALIDATION_SEED if self.split == "validation" else TEST_SEED
-        return base + TEST_SEED_STRIDE * self.seed
+        """The first env seed of the job's test episodes (:mod:`advdrive.seeds`)."""
+        return seeds.block_seed(self.split, 0 if self.shared_episodes else self.seed)
 
     def scenario_config(self) -> ScenarioConfig:
         return ScenarioConfig.from_dict({**self.scenario, "adversary_lane_change_prob": self.adversary_prob})
@@ -79,11 +77,13 @@ class JobSpec:
 
     def to_dict(self) -> dict[str, Any]:
         """JSON-normal (tuples become lists), so a spec read back from a result file compares equal.
-        The default split is left out, so results written before splits existed stay valid; the
+        The default split (and episodes) are left out, so results written before they existed stay valid; the
         scenario has every field (a field added later compares at its default)."""
         d = json.loads(json.dumps(asdict(self)))
         if d["split"] == "test":
             del d["split"]
+        if not d["shared_episodes"]:
+            del d["shared_episodes"]
         if d["scenario"]:
             d["scenario"] = json.loads(json.dumps(ScenarioConfig.from_dict(d["scenario"]).to_dict()))
         return d
@@ -93,22 +93,23 @@ class JobSpec:
         return cls(**d)
 
 
-def make_specs(methods: list[str], seeds: list[int], adversary_probs: list[float], *, train_episodes: int,
+def make_specs(methods: list[str], train_seeds: list[int], adversary_probs: list[float], *, train_episodes: int,
                test_episodes: int, scenario: ScenarioConfig | None = None, dqn: dict[str, Any] | None = None,
-               curve_block: int = 50, split: str = "test") -> list[JobSpec]:
+               curve_block: int = 50, split: str = "test", shared_episodes: bool = False) -> list[JobSpec]:
     """Every (method, seed, probability), validated before anything runs; learners first (the long
     jobs start early, so the pool does not wait on one at the end)."""
     allowed = methods_allowed()
     unknown = [m for m in methods if m not in allowed]
     if unknown or not methods:
         raise ValueError(f"unknown method(s) {unknown or methods}; choose from {', '.join(allowed)}")
-    bad_seeds = [s for s in seeds if not 0 <= s <= MAX_SEED]
-    if bad_seeds or not seeds:
-        raise ValueError(f"seeds must be in 0..{MAX_SEED} (test seeds stay apart from training's), got {seeds}")
+    bad_seeds = [s for s in train_seeds if not 0 <= s <= seeds.MAX_SEED]
+    if bad_seeds or not train_seeds:
+        raise ValueError(f"seeds must be in 0..{seeds.MAX_SEED} (test seeds stay apart from training's), "
+                         f"got {train_seeds}")
     if not adversary_probs or any(not 0.0 <= p <= 1.0 for p in adversary_probs):
         raise ValueError(f"adversary probabilities must be in [0, 1], got {adversary_probs}")
-    if split not in SPLITS:
-        raise ValueError(f"split must be one of {SPLITS}, got {split!r}")
+    if split not in seeds.HELD_OUT:
+        raise ValueError(f"split must be one of {seeds.HELD_OUT}, got {split!r}")
     if test_episodes < 1 or train_episodes < 1:
         raise ValueError(f"episodes must be >= 1, got train {train_episodes}, test {test_episodes}")
     dqn = dict(dqn or {})
@@ -119,12 +120,13 @@ def make_specs(methods: list[str], seeds: list[int], adversary_probs: list[float
     specs = []
     for method in sorted(dict.fromkeys(methods), key=lambda m: not learns(m)):  # stable: keeps the given order
         for prob in sorted(set(adversary_probs)):
-            for seed in sorted(set(seeds)):
+            for seed in sorted(set(train_seeds)):
                 if learns(method):
                     specs.append(JobSpec(method, seed, float(prob), test_episodes, train_episodes, base, dqn,
-                                         curve_block, split))
+                                         curve_block, split, shared_episodes))
                 else:
-                    specs.append(JobSpec(method, seed, float(prob), test_episodes, 0, base, {}, 0, split))
+                    specs.append(JobSpec(method, seed, float(prob), test_episodes, 0, base, {}, 0, split,
+                                         shared_episodes))
     for spec in specs:  # a bad --hp or --set fails here, not in a worker
         if spec.learns:
             spec.dqn_config()
@@ -147,7 +149,7 @@ def run_group(specs: list[dict[str, Any]], run_dirs: list[str],
 
     The results go back to the caller, which writes them: on a cluster without shared storage the
     driver still gets every result."""
-    from ..agents.selection import train_and_select
+    from ..selection import train_and_select
 
     jobs = [JobSpec.from_dict(s) for s in specs]
     started = time.monotonic()
@@ -185,7 +187,8 @@ def _test(job: JobSpec, run_dir: str) -> dict[str, Any]:
     else:
         policy = planner_policy(job.method, scenario)
 
-    evaluation = run_episodes(policy, job.test_episodes, seed=job.test_seed, num_envs=min(64, job.test_episodes),
+    evaluation = run_episodes(policy, job.test_episodes, seed=job.test_seed,
+                              num_envs=min(seeds.MAX_BLOCK_ENVS, job.test_episodes),
                               config=scenario, policy_name=job.method, progress=False)
     # "run" (where and how long) is added by the caller: not part of the result proper
     return {"id": job.id, "spec": job.to_dict(), "test_seed": job.test_seed, "evaluation": evaluation.to_dict(),

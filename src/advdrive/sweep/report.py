@@ -17,23 +17,14 @@ from typing import Any
 
 import numpy as np
 
-from ..evaluation import OUTCOMES
+from .. import stats
 from ..files import save_figure_atomic, write_text_atomic
-from . import stats
 from .jobs import JobSpec, methods_allowed
 from .runner import read_result
 
 METRICS = ("collision", "success", "speed", "safety", "timeout")
 LABELS = {"collision": "collision %", "success": "success %", "speed": "avg. speed km/h", "safety": "safety %",
           "timeout": "timeout %"}
-
-
-def seed_metrics(result: dict[str, Any]) -> dict[str, float]:
-    """One job's figures: outcome rates in % over its test episodes, and the mean speed."""
-    ev = result["evaluation"]
-    values = {o: 100.0 * ev["rates"][o]["rate"] for o in OUTCOMES}
-    values["speed"] = float(ev["mean_speed_kmh"])
-    return values
 
 
 def _groups(specs: Sequence[JobSpec]) -> list[tuple[str, float]]:
@@ -53,7 +44,7 @@ def summarise(specs: Sequence[JobSpec], results: Results) -> dict[str, Any]:
     rows = []
     for method, prob in _groups(specs):
         mine = [s for s in specs if (s.method, s.adversary_prob) == (method, prob) and results[s.id] is not None]
-        per_seed = [seed_metrics(results[s.id]) for s in mine]
+        per_seed = [stats.seed_metrics(results[s.id]["evaluation"]) for s in mine]
         rows.append({"method": method, "adversary_prob": prob, "seeds": [s.seed for s in mine],
                      "test_episodes": sorted({s.test_episodes for s in mine}),
                      "train_episodes": sorted({s.train_episodes for s in mine}),

@@ -19,9 +19,9 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-from ..agents.groups import DEFAULT_GROUP_SIZE, check_concurrent_memory, seed_groups
 from ..files import write_text_atomic
 from .backends import Backend, JobFailure, LocalBackend, TrainingProgress
+from .groups import DEFAULT_GROUP_SIZE, check_concurrent_memory, seed_groups
 from .jobs import JobSpec, group_key, run_group
 
 
@@ -84,15 +84,17 @@ def finished_jobs(out: Path, specs: Sequence[JobSpec]) -> set[str]:
 
 def run_sweep(specs: Sequence[JobSpec], out_dir: str | Path, backend: Backend, *,
               job: Callable[..., list[dict[str, Any]]] = run_group, progress: bool = True,
-              group_size: int = DEFAULT_GROUP_SIZE) -> SweepReport:
+              group_size: int = DEFAULT_GROUP_SIZE, run_dir: Callable[[JobSpec], Path] | None = None) -> SweepReport:
     """Run every job of ``specs`` that has no result yet; returns what was skipped, ran and failed.
 
     Learning jobs that differ only by seed run as groups of up to ``group_size``, stacked in one
     backend job (``job(spec_dicts, run_dirs, report)`` returns one result per spec); each result is
-    still written, resumed and reported per job."""
+    still written, resumed and reported per job. ``run_dir`` places a learner's training run
+    (default ``SWEEP_DIR/runs/<id>``)."""
     from tqdm.auto import tqdm
 
     out = Path(out_dir).resolve()  # absolute: workers (Ray) may start elsewhere
+    run_dir = run_dir or (lambda spec: run_path(out, spec))
     finished = finished_jobs(out, specs)
     report = SweepReport(skipped=[s.id for s in specs if s.id in finished])
     todo = [s for s in specs if s.id not in finished]
@@ -103,7 +105,7 @@ def run_sweep(specs: Sequence[JobSpec], out_dir: str | Path, backend: Backend, *
     training = TrainingProgress(sum(todo[g[0]].train_episodes * len(g) for g in learning),
                                 enabled=progress, desc="training in the workers")
     bar = tqdm(total=len(todo), desc="sweep jobs", unit="job", disable=not progress or not todo)
-    args = [([todo[i].to_dict() for i in g], [str(run_path(out, todo[i])) for i in g]) for g in groups]
+    args = [([todo[i].to_dict() for i in g], [str(Path(run_dir(todo[i])).resolve()) for i in g]) for g in groups]
     for index, outcome in backend.run(job, args, on_progress=training):
         for i, spec in enumerate(todo[j] for j in groups[index]):
             if isinstance(outcome, JobFailure):

@@ -17,19 +17,15 @@ from collections.abc import Callable, Sequence
 from pathlib import Path
 from typing import Any
 
-from ..evaluation import run_episodes
-from ..files import write_file_atomic, write_text_atomic
-from . import checkpoint
-from .dqn import DQNConfig, train_seeds
-from .policy import GreedyAgent
-
-# env seeds 3,000,000 + 1000 x seed + i: apart from training (1,000,000+), validation (2,000,000+)
-# and test (10,000 + 1000 x seed + i) seeds
-SELECTION_SEED = 3_000_000
+from . import seeds
+from .agents import DQNConfig, GreedyAgent, checkpoint, train_seeds
+from .evaluation import run_episodes
+from .files import write_file_atomic, write_text_atomic
 
 
 def selection_seed(cfg: DQNConfig) -> int:
-    return SELECTION_SEED + 1000 * cfg.seed
+    """The first env seed of the run's selection episodes (:mod:`advdrive.seeds`)."""
+    return seeds.block_seed("selection", cfg.seed)
 
 
 def candidates(run_dir: Path, cfg: DQNConfig) -> list[tuple[int, Path]]:
@@ -51,7 +47,7 @@ def select_checkpoint(run_dir: str | Path, cfg: DQNConfig) -> dict[str, Any]:
     for episodes, path in candidates(run_dir, cfg):
         agent = GreedyAgent.from_checkpoint(path, expect_agent=cfg.agent)
         result = run_episodes(agent, cfg.select_episodes, seed=selection_seed(cfg),
-                              num_envs=min(64, cfg.select_episodes), config=cfg.scenario,
+                              num_envs=min(seeds.MAX_BLOCK_ENVS, cfg.select_episodes), config=cfg.scenario,
                               policy_name=cfg.agent, progress=False)
         collision, success = (100 * result.rates[k].rate for k in ("collision", "success"))
         rows.append({"episodes": episodes, "file": str(path.relative_to(run_dir)), "collision_pct": collision,
@@ -66,7 +62,7 @@ def select_checkpoint(run_dir: str | Path, cfg: DQNConfig) -> dict[str, Any]:
 
 def train_and_select(cfgs: Sequence[DQNConfig], run_dirs: Sequence[str | Path], *, progress: bool = True,
                      on_progress: Callable[[dict[str, float]], None] | None = None) -> list[list[dict[str, Any]]]:
-    """:func:`advdrive.agents.dqn.train_seeds`, then checkpoint selection for runs that take snapshots."""
+    """:func:`advdrive.agents.train_seeds`, then checkpoint selection for runs that take snapshots."""
     logs = train_seeds(cfgs, run_dirs, progress=progress, on_progress=on_progress)
     for cfg, run_dir in zip(cfgs, run_dirs, strict=True):
         if cfg.snapshot_every:

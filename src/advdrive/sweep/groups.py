@@ -1,17 +1,17 @@
-"""Training runs that differ only by seed, grouped to train stacked in one process (one core).
+"""Training runs that differ only by seed, grouped to train stacked in one process (one core), and
+the check that the groups running at once fit in memory.
 
-``advdrive reproduce`` and ``advdrive sweep`` split their learning jobs into such groups and run
-each group as one job of their backend; results and resume stay per run directory.
+The sweep (and ``advdrive reproduce``, which runs as one) splits its learning jobs into such groups
+and runs each group as one job of its backend; results and resume stay per run directory.
 """
 
 from __future__ import annotations
 
 import math
-from collections.abc import Callable, Sequence
-from pathlib import Path
+from collections.abc import Sequence
 
-from .dqn import DQNConfig, check_memory
-from .selection import train_and_select
+from ..agents import DQNConfig
+from ..agents.runs import check_memory
 
 # Learners per process: BENCHMARKS.md (stacked training) shows the update's cost per learner falling
 # until about 8 learners and flat after; more learners per group only lengthen the longest job.
@@ -38,11 +38,3 @@ def check_concurrent_memory(cfg: DQNConfig, groups: Sequence[Sequence[int]], wor
     """The ``workers`` largest groups run at once: refuse before any work if their buffers cannot fit."""
     largest = sorted((len(g) for g in groups), reverse=True)[:max(1, workers)]
     check_memory(cfg, sum(largest))
-
-
-def train_group(cfg_dicts: list[dict], run_dirs: list[str],
-                report: Callable[[dict], None] | None = None) -> list[str]:
-    """A backend job: train the group's learners stacked in this process (resuming each run)."""
-    train_and_select([DQNConfig.from_dict(d) for d in cfg_dicts], [Path(d) for d in run_dirs], progress=False,
-                     on_progress=report)
-    return run_dirs

@@ -1,0 +1,94 @@
+"""How an agent acts: the env it acts in (the batched env, its planners as single-step options, its
+decision interval) and its greedy policy, for evaluation, recordings, explanations and human-vs-agent
+comparisons.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import gymnasium as gym
+import numpy as np
+import torch
+from torch import nn
+
+from .. import ENV_ID
+from ..decisions import VectorDecisionInterval
+from ..options import VectorSingleStepOptions
+from ..planners import make_planner
+from ..sim.layout import ACTION_NAMES, N_ACTIONS
+from . import checkpoint as files
+from .config import DQNConfig
+from .networks import network_shapes, q_network
+
+
+def make_env(cfg: DQNConfig, num_envs: int | None = None):
+    """The batched env the agent acts in: options wrap it when the agent has planners."""
+    env = gym.make_vec(ENV_ID, num_envs=num_envs or cfg.num_envs, vectorization_mode="vector_entry_point",
+                       config=cfg.scenario, vehicle_list=bool(cfg.planners), parallel=False)  # one core per process
+    if cfg.planners:
+        env = VectorSingleStepOptions(env, [make_planner(name, cfg.scenario) for name in cfg.planners])
+    if cfg.decision_interval > 1:
+        env = VectorDecisionInterval(env, cfg.decision_interval)
+    return env
+
+
+def load_model(checkpoint: str | Path) -> tuple[nn.Sequential, DQNConfig]:
+    """The Q-network and config stored by a training run; never executes code from the file."""
+    tensors, config, path = files.read_model(checkpoint)
+    try:
+        cfg = DQNConfig.from_dict(config)
+    except (ValueError, TypeError) as err:
+        raise files.CheckpointError(f"{path}: config metadata is not a valid DQNConfig ({err})") from None
+    expected = network_shapes(cfg)  # checked before anything is built: a config may claim a huge network
+    found = {k: tuple(v.shape) for k, v in tensors.items()}
+    if found != expected:
+        wrong = sorted(k for k in set(found) | set(expected) if found.get(k) != expected.get(k))[:4]
+        details = ", ".join(f"{k}: file {found.get(k)}, config {expected.get(k)}" for k in wrong)
+        raise files.CheckpointError(f"{path}: weights do not fit the network its config describes ({details})")
+    bad = [k for k, v in tensors.items() if not torch.isfinite(v).all()]
+    if bad:
+        raise files.CheckpointError(f"{path}: non-finite weights (NaN or inf) in {', '.join(sorted(bad))}: "
+                                         "the run diverged; retrain or use an earlier checkpoint")
+    net = q_network(cfg.obs_size, cfg.n_actions, cfg.hidden_sizes, cfg.dueling)
+    net.load_state_dict(tensors)
+    net.eval()
+    return net, cfg
+
+
+class GreedyAgent:
+    """``agent(obs, infos, rng) -> primitive actions``; ``last_chosen`` holds the agent's own
+    choices (option indices included) and ``last_q`` the Q-values behind them."""
+
+    def __init__(self, q_net: torch.nn.Module, cfg: DQNConfig):
+        self.q_net, self.cfg = q_net, cfg
+        self.planners = [make_planner(name, cfg.scenario) for name in cfg.planners]
+        self.action_names = list(ACTION_NAMES) + list(cfg.planners)
+        self.last_chosen = np.zeros(0, dtype=np.int64)
+        self.last_q = np.zeros((0, cfg.n_actions), dtype=np.float32)
+
+    @classmethod
+    def from_checkpoint(cls, checkpoint: str | Path, expect_agent: str | None = None) -> GreedyAgent:
+        net, cfg = load_model(checkpoint)
+        if expect_agent is not None and cfg.agent != expect_agent:
+            raise ValueError(f"{checkpoint} holds a {cfg.agent!r} agent, not {expect_agent!r}")
+        return cls(net, cfg)
+
+    def q_values(self, obs: np.ndarray) -> np.ndarray:
+        flat = np.ascontiguousarray(obs, dtype=np.float32).reshape(len(obs), -1)
+        with torch.inference_mode():
+            return self.q_net(torch.from_numpy(flat)).numpy()
+
+    def __call__(self, obs: np.ndarray, infos: dict, rng: np.random.Generator | None = None) -> np.ndarray:
+        self.last_q = self.q_values(obs)
+        chosen = self.last_q.argmax(axis=1).astype(np.int64)
+        interval = self.cfg.decision_interval
+        if interval > 1 and len(self.last_chosen) == len(chosen):  # decide at episode steps 0, k, 2k, ...
+            chosen = np.where(np.asarray(infos["step"]) % interval == 0, chosen, self.last_chosen)
+        executed = chosen.copy()
+        for k, planner in enumerate(self.planners):
+            asked = chosen == N_ACTIONS + k
+            if asked.any():
+                executed = np.where(asked, planner.batch(obs, infos), executed)
+        self.last_chosen = chosen
+        return executed

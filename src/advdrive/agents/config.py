@@ -1,0 +1,140 @@
+"""The learner's settings: the agents, :class:`DQNConfig` (every number that decides training) and
+the named presets (``--preset``). Fields are validated from their metadata, as
+:class:`advdrive.config.ScenarioConfig`'s are (:mod:`advdrive.settings`).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+
+from .. import seeds
+from ..config import ScenarioConfig
+from ..settings import check_fields, from_mapping, parse_pairs, require, setting
+from ..sim.layout import N_ACTIONS
+
+# agent name -> the planners it has as single-step options, in action order (4, 5, ...)
+AGENTS: dict[str, tuple[str, ...]] = {"primitive": (), "ours-p1": ("p1",), "ours-p3": ("p3",)}
+
+# Named sets of DQNConfig overrides (``--preset``), with the observation fields of the scenario they set under
+# "scenario". "paper" is the paper's preset (the defaults). "tuned" is the learner ablation's choice on validation
+# seeds (docs/learning.md): one decision per 8 simulator steps, 3-step returns, the motion channel, checkpoint
+# selection; buffer 500,000 because the grid is twice as large and 10,000 episodes at this interval store fewer
+# transitions than that (the buffer never fills, as the paper's 10^6 never would).
+PRESETS: dict[str, dict[str, Any]] = {
+    "paper": {},
+    "tuned": {"decision_interval": 8, "n_step": 3, "snapshot_every": 500, "buffer_size": 500_000,
+              "scenario": {"grid_motion_channel": True}},
+}
+
+
+def preset(name: str) -> dict[str, Any]:
+    """The preset's DQNConfig overrides (its observation settings apart: :func:`preset_scenario`)."""
+    if name not in PRESETS:
+        raise ValueError(f"unknown preset {name!r}; choose from {sorted(PRESETS)}")
+    return {k: v for k, v in PRESETS[name].items() if k != "scenario"}
+
+
+def preset_scenario(name: str) -> dict[str, Any]:
+    """The ScenarioConfig fields a preset sets (what the agent observes); ``--set`` goes on top."""
+    preset(name)
+    return dict(PRESETS[name].get("scenario", {}))
+
+
+@dataclass(frozen=True)
+class DQNConfig:
+    """Every number that decides training. Defaults: the paper's where it gives one (marked
+    "paper"), else our choice, with the reason in docs/agents.md."""
+
+    agent: str = setting("primitive", doc="primitive | ours-p1 | ours-p3", choices=AGENTS)
+    episodes: int = setting(10_000, 1, doc="paper: training finishes in 10,000 episodes")
+    seed: int = setting(0, 0)
+    learning_rate: float = setting(1e-4, 0.0, 1.0, "paper", lo_open=True)
+    buffer_size: int = setting(1_000_000, 1, doc="paper: replay buffer of 10^6 transitions")
+    gamma: float = setting(0.99, 0.0, 1.0, "paper")
+    target_update_steps: int = setting(100, 1, doc="paper: target network update frequency 100 (env steps)")
+    epsilon_start: float = setting(0.1, 0.0, 1.0, "paper")
+    epsilon_end: float = setting(0.02, 0.0, 1.0, "paper")
+    hidden_sizes: tuple[int, ...] = setting((128, 128, 128), 1, doc="paper: three hidden layers of 128, tanh")
+    exploration_fraction: float = setting(0.1, 0.0, 1.0, "epsilon decays over this fraction of the training "
+                                                         "episodes", lo_open=True)
+    batch_size: int = setting(32, 1)
+    learning_starts: int = setting(1_000, 0, doc="env steps of experience before the first update")
+    train_frequency: int = setting(4, 1, doc="env steps per gradient step")
+    max_grad_norm: float = setting(10.0, 0.0, doc="gradient norm clipping", lo_open=True)
+    num_envs: int = setting(8, 1, 1000, "envs stepped together to collect experience (per learner)")
+    torch_threads: int = setting(1, 1, doc="a 500-128-128-128 MLP on batches of 32 is fastest on one thread")
+    checkpoint_minutes: float = setting(5.0, 0.0, doc="minutes between checkpoints", lo_open=True)
+    # learner options (issue 11), all off in the paper's preset; sources in docs/agents.md
+    double_dqn: bool = setting(False, doc="van Hasselt et al. 2016: the online net picks a', the target net values it")
+    dueling: bool = setting(False, doc="Wang et al. 2016: Q = V + A - mean(A)")
+    target_polyak: float = setting(0.0, 0.0, 1.0, "tau of target <- tau * online + (1 - tau) * target per update; "
+                                                  "0: hard copies")
+    n_step: int = setting(1, 1, 100, "Sutton 1988, Hessel et al. 2018: n-step returns from the replay buffer")
+    decision_interval: int = setting(1, 1, 100, "simulator steps per decision (action repeat; an option asks its "
+                                                "planner each step)")
+    prioritized_replay: bool = setting(False, doc="Schaul et al. 2016: replay in proportion to |TD error| ** alpha")
+    priority_alpha: float = setting(0.6, 0.0, 1.0, "Schaul et al.'s proportional variant")
+    priority_beta: float = setting(0.4, 0.0, 1.0, "importance-sampling exponent at the start, annealed to 1")
+    snapshot_every: int = setting(0, 0, doc="training episodes between snapshots for checkpoint selection; 0: none")
+    select_episodes: int = setting(200, 1, doc="episodes per snapshot on the selection seeds (advdrive.selection)")
+    scenario: ScenarioConfig = setting(default_factory=ScenarioConfig)
+
+    def __post_init__(self):
+        check_fields(self)
+        require(self.batch_size <= self.buffer_size <= 100_000_000, "DQNConfig.buffer_size",
+                f"must be >= batch_size and <= 10^8, got {self.buffer_size!r}")
+        seeds.check_training_seed(self.seed, self.num_envs)
+
+    @property
+    def planners(self) -> tuple[str, ...]:
+        return AGENTS[self.agent]
+
+    @property
+    def n_actions(self) -> int:
+        return N_ACTIONS + len(self.planners)
+
+    @property
+    def obs_size(self) -> int:
+        return int(np.prod(self.scenario.grid_shape))
+
+    def to_dict(self) -> dict[str, Any]:
+        d = dataclasses.asdict(self)
+        d["hidden_sizes"] = list(self.hidden_sizes)
+        d["scenario"] = self.scenario.to_dict()
+        return d
+
+    @staticmethod
+    def overrides_from(pairs: list[str]) -> dict[str, Any]:
+        """``["batch_size=64", "hidden_sizes=[64,64]"]`` (``--hp`` options) -> field overrides;
+        :meth:`from_dict` checks them."""
+        return parse_pairs(DQNConfig, pairs, "--hp")
+
+    @classmethod
+    def from_dict(cls, d: dict[str, Any]) -> DQNConfig:
+        if isinstance(d, dict) and isinstance(d.get("hidden_sizes"), list):  # JSON has lists
+            d = {**d, "hidden_sizes": tuple(d["hidden_sizes"])}
+        return from_mapping(cls, d, nested={"scenario": ScenarioConfig.coerce})
+
+
+def check_stack(cfgs) -> None:
+    """Learners trained stacked in one process differ only by seed, and have distinct seeds."""
+    if not cfgs:
+        raise ValueError("training needs at least one learner")
+    shared = [dataclasses.replace(c, seed=0) for c in cfgs]
+    if any(s != shared[0] for s in shared):
+        raise ValueError("learners trained together must differ only by seed")
+    seeds_ = [c.seed for c in cfgs]
+    if len(set(seeds_)) != len(seeds_):
+        raise ValueError(f"learners trained together need distinct seeds, got {seeds_}")
+
+
+def normal_config(saved: dict[str, Any]) -> dict[str, Any]:
+    """A saved config as this version writes it: fields added since take their defaults."""
+    try:
+        return DQNConfig.from_dict(saved).to_dict()
+    except (TypeError, ValueError):
+        return saved

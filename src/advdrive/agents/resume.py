@@ -1,0 +1,149 @@
+"""A learner's whole state as named arrays, so a killed run resumes exactly: its slice of the
+stacked networks and Adam moments, its replay buffer, its envs' simulator state and running
+episodes, its counters, its random generator and its episode log.
+
+:func:`learner_arrays` and :func:`restore_learner` are each other's inverse for learner ``k`` of a
+:class:`advdrive.agents.trainer.Trainer`; the files they go into are :mod:`.checkpoint`'s. Also
+here: taking some learners out of a stack (:func:`keep_learners`), which moves the same state.
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+import numpy as np
+import torch
+
+from ..sim.layout import OUTCOME_NAMES
+from . import checkpoint
+
+# ``trainer`` below is a Trainer (agents/trainer.py, which imports this module).
+Trainer = Any
+
+# checkpoint names of the episode book's arrays
+BOOK_ARRAYS = {"starting": "starting", "ep_return": "ret", "ep_speed": "speed", "ep_length": "length",
+               "ep_planner": "planner"}
+LOG_DTYPES = {"episode": np.int64, "env": np.int64, "return": np.float64, "length": np.int64,
+              "mean_speed_kmh": np.float64, "planner_fraction": np.float64, "epsilon": np.float64,
+              "env_steps": np.int64}
+ADAM_SLOTS = ("exp_avg", "exp_avg_sq", "step")
+
+
+def learner_arrays(trainer: Trainer, k: int) -> dict[str, np.ndarray]:
+    """Everything learner k's future depends on, as named arrays (with its model tensors).
+    A finished learner has no future: its replay buffer (GBs) is left out of its last checkpoint."""
+    learner = trainer.learners[k]
+    arrays = {f"target.{name}": v.numpy() for name, v in trainer.target.state_dict(k).items()}
+    for slot, values in adam_slots(trainer.optimizer, trainer.online.parameters).items():
+        for i, v in enumerate(values):
+            arrays[f"adam.{i}.{slot}"] = (v if slot == "step" else v[k]).detach().numpy().copy()
+    if not learner.finished:
+        arrays.update(learner.replay.state_arrays())
+    arrays.update({name: trainer.rows_of(v, k) for name, v in trainer.env.unwrapped.get_state().items()})
+    for name, field_name in BOOK_ARRAYS.items():
+        arrays[f"episode.{name}"] = trainer.rows_of(getattr(trainer.book, field_name), k)
+    arrays["counters"] = np.array([trainer.vector_steps, trainer.updates, learner.env_steps], dtype=np.int64)
+    arrays["pending_updates"] = np.array([trainer.pending_updates])
+    arrays["rng"] = generator_words(learner.rng)
+    arrays.update(log_arrays(learner.log))
+    return arrays
+
+
+def restore_learner(trainer: Trainer, k: int, model: dict[str, torch.Tensor], arrays: dict[str, np.ndarray]) -> None:
+    """Restore learner k from its model tensors and :func:`learner_arrays`. Learners of one stack are
+    at one vector step: the first one loaded sets it, the others must match."""
+    learner, step = trainer.learners[k], tuple(int(v) for v in arrays["counters"][:2])
+    if k == 0:
+        trainer.vector_steps, trainer.updates = step
+        trainer.pending_updates = float(arrays["pending_updates"][0])
+    elif step != (trainer.vector_steps, trainer.updates):
+        raise ValueError(f"{learner.run_dir}: learners resumed together must be at the same vector step, "
+                         f"got {step} and {(trainer.vector_steps, trainer.updates)}")
+    trainer.online.load_state_dict(k, model)
+    trainer.target.load_state_dict(k, {name[len("target."):]: torch.from_numpy(v)
+                                       for name, v in arrays.items() if name.startswith("target.")})
+    if "adam.0.step" in arrays:
+        for i, p in enumerate(trainer.online.parameters):
+            slots = trainer.optimizer.state.setdefault(p, {})
+            for slot in ("exp_avg", "exp_avg_sq"):
+                moments = slots.setdefault(slot, torch.zeros_like(p.detach()))
+                moments[k] = torch.from_numpy(arrays[f"adam.{i}.{slot}"])
+            slots["step"] = torch.from_numpy(arrays[f"adam.{i}.step"]).clone()
+    learner.replay.load_state_arrays(arrays)
+    learner.env_steps = int(arrays["counters"][2])
+    learner.rng.bit_generator.state = generator_state(arrays["rng"])
+    learner.log = log_rows(arrays)
+    sim_state = trainer.env.unwrapped.get_state()
+    for name, value in sim_state.items():
+        trainer.rows_of(value, k)[...] = arrays[name]
+    trainer.obs, trainer.infos = trainer.env.set_state(sim_state)
+    for name, field_name in BOOK_ARRAYS.items():
+        trainer.rows_of(getattr(trainer.book, field_name), k)[...] = arrays[f"episode.{name}"]
+
+
+def keep_learners(trainer: Trainer, keep: list[int]) -> None:
+    """Go on with the learners ``keep`` only: their network slices, Adam moments, envs and episodes."""
+    n = trainer.cfg.num_envs
+    sim_state = trainer.env.unwrapped.get_state()
+    kept_state = {name: np.concatenate([trainer.rows_of(v, k) for k in keep]) for name, v in sim_state.items()}
+    old_rows = np.concatenate([np.arange(k * n, (k + 1) * n) for k in keep])
+    adam = adam_slots(trainer.optimizer, trainer.online.parameters)
+    trainer.learners = [trainer.learners[k] for k in keep]
+    trainer.online, trainer.target = trainer.online.keep(keep), trainer.target.keep(keep)
+    trainer.optimizer = trainer.make_optimizer()
+    load_adam_slots(trainer.optimizer, trainer.online.parameters,
+                    {name: values if name == "step" else [v[keep] for v in values] for name, values in adam.items()})
+    trainer.env.close()
+    trainer.env = trainer.make_env(n * len(keep))
+    trainer.obs, trainer.infos = trainer.env.set_state(kept_state)
+    trainer.book.keep(old_rows)
+
+
+def save_learner(trainer: Trainer, k: int) -> None:
+    learner = trainer.learners[k]
+    checkpoint.save_checkpoint(learner.run_dir, trainer.online.state_dict(k), learner_arrays(trainer, k),
+                               learner.cfg.to_dict())
+
+
+# ---- the pieces, each a pair of inverses ------------------------------------------------------
+def adam_slots(optimizer: torch.optim.Optimizer, params: list[torch.Tensor]) -> dict[str, list[torch.Tensor]]:
+    """Adam's moments per stacked parameter (all learners), and its step count."""
+    state = optimizer.state
+    if not all(p in state for p in params):
+        return {}
+    return {slot: [state[p][slot] for p in params] for slot in ADAM_SLOTS}
+
+
+def load_adam_slots(optimizer: torch.optim.Optimizer, params: list[torch.Tensor],
+                    slots: dict[str, list[torch.Tensor]]) -> None:
+    if not slots:
+        return
+    for i, p in enumerate(params):
+        optimizer.state[p] = {name: values[i].clone() for name, values in slots.items()}
+
+
+def generator_words(rng: np.random.Generator) -> np.ndarray:
+    """A PCG64 generator's state as six uint64 words (its 128-bit state and increment split in two)."""
+    s = rng.bit_generator.state
+    mask = (1 << 64) - 1
+    return np.array([s["state"]["state"] >> 64, s["state"]["state"] & mask, s["state"]["inc"] >> 64,
+                     s["state"]["inc"] & mask, s["has_uint32"], s["uinteger"]], dtype=np.uint64)
+
+
+def generator_state(words: np.ndarray) -> dict[str, Any]:
+    w = [int(x) for x in words]
+    return {"bit_generator": "PCG64", "state": {"state": (w[0] << 64) | w[1], "inc": (w[2] << 64) | w[3]},
+            "has_uint32": w[4], "uinteger": w[5]}
+
+
+def log_arrays(log: list[dict[str, Any]]) -> dict[str, np.ndarray]:
+    arrays = {f"log.{k}": np.array([r[k] for r in log], dtype=t) for k, t in LOG_DTYPES.items()}
+    arrays["log.outcome"] = np.array([OUTCOME_NAMES.index(r["outcome"]) for r in log], dtype=np.int8)
+    return arrays
+
+
+def log_rows(arrays: dict[str, np.ndarray]) -> list[dict[str, Any]]:
+    columns = {k: arrays[f"log.{k}"].tolist() for k in LOG_DTYPES}
+    outcomes = [OUTCOME_NAMES[c] for c in arrays["log.outcome"].tolist()]
+    return [{k: (outcomes[i] if k == "outcome" else columns[k][i]) for k in checkpoint.LOG_FIELDS}
+            for i in range(len(outcomes))]

@@ -1,0 +1,75 @@
+"""The DQN update (Mnih et al. 2015, with the options of docs/agents.md): TD targets, one Huber-loss
+gradient step of every stacked learner with per-learner gradient clipping, and the schedules
+(epsilon, the importance-sampling exponent) that depend on how far training is.
+"""
+
+from __future__ import annotations
+
+import torch
+import torch.nn.functional as F
+
+from .config import DQNConfig
+from .networks import StackedQ
+
+
+def epsilon_at(episode: int, cfg: DQNConfig) -> float:
+    """Linear from epsilon_start at episode 0 to epsilon_end after exploration_fraction of the
+    training episodes, then constant; constant within an episode."""
+    span = cfg.exploration_fraction * cfg.episodes
+    frac = min(1.0, episode / span) if span > 0 else 1.0
+    return cfg.epsilon_start + frac * (cfg.epsilon_end - cfg.epsilon_start)
+
+
+def priority_beta_at(episode: int, cfg: DQNConfig) -> float:
+    """Importance-sampling exponent: linear from priority_beta at episode 0 to 1 at the last."""
+    return cfg.priority_beta + (1.0 - cfg.priority_beta) * min(1.0, episode / cfg.episodes)
+
+
+def td_targets(target: StackedQ, batch: dict[str, torch.Tensor], gamma: float,
+               online: StackedQ | None = None) -> torch.Tensor:
+    """r + gamma * max_a' Q_target(s', a'), with no bootstrap past the end of an episode; (K, B).
+    With ``online`` (Double DQN) a' is the online network's choice, valued by the target network;
+    a batch with ``discounts`` (n-step returns) bootstraps with those instead of gamma."""
+    with torch.no_grad():
+        next_q_all = target(batch["next_obs"])
+        if online is None:
+            next_q = next_q_all.max(dim=2).values
+        else:
+            chosen = online(batch["next_obs"]).argmax(dim=2, keepdim=True)
+            next_q = next_q_all.gather(2, chosen).squeeze(2)
+    discount = batch.get("discounts", gamma)
+    return batch["rewards"] + discount * (1.0 - batch["dones"]) * next_q
+
+
+def dqn_update(online: StackedQ, target: StackedQ, optimizer: torch.optim.Optimizer,
+               batch: dict[str, torch.Tensor], gamma: float, max_grad_norm: float,
+               double: bool = False) -> tuple[torch.Tensor, torch.Tensor]:
+    """One gradient step of every learner on the Huber loss between Q(s, a) and its TD target
+    (each transition weighed by ``batch["weights"]`` when the batch has them: prioritised replay).
+
+    The loss summed over learners has, for learner k, exactly the gradient of its own mean loss;
+    the gradient norm is clipped per learner (as ``clip_grad_norm_`` does for one network) and
+    Adam is elementwise, so no number crosses from one learner to another. Returns the (K,) losses
+    and the (K, B) absolute TD errors."""
+    q_taken = online(batch["obs"]).gather(2, batch["actions"].unsqueeze(2)).squeeze(2)
+    y = td_targets(target, batch, gamma, online if double else None)
+    per_transition = F.smooth_l1_loss(q_taken, y, reduction="none")
+    if "weights" in batch:
+        per_transition = per_transition * batch["weights"]
+    losses = per_transition.mean(dim=1)
+    optimizer.zero_grad(set_to_none=True)
+    losses.sum().backward()
+    grads = [p.grad for p in online.parameters]
+    # per-learner global norm, as clip_grad_norm_ computes it (vector_norm; a pow-and-sum costs 3x more)
+    norms = torch.linalg.vector_norm(torch.stack([torch.linalg.vector_norm(g.flatten(1), dim=1) for g in grads]),
+                                     dim=0)
+    scale = (max_grad_norm / (norms + 1e-6)).clamp(max=1.0)
+    if bool((scale < 1.0).any()):  # where no clip binds the scale is exactly 1: skip the multiplies
+        for g in grads:
+            g.mul_(scale.view(-1, *([1] * (g.dim() - 1))))
+    optimizer.step()
+    return losses.detach(), (y - q_taken).detach().abs()
+
+
+def make_optimizer(online: StackedQ, cfg: DQNConfig) -> torch.optim.Optimizer:
+    return torch.optim.Adam(online.parameters, lr=cfg.learning_rate, fused=True)

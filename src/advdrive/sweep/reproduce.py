@@ -1,0 +1,95 @@
+"""The paper's experiment end to end (``advdrive reproduce``), as a sweep: train the three agents, test
+them and the planners on the same held-out episodes, then write Table 1 and Figure 2
+(:mod:`advdrive.experiment`).
+
+Each (agent, seed) and each planner is a :class:`~advdrive.sweep.jobs.JobSpec`, run by the sweep's
+runner on its backends (a local pool, or Ray). Every job tests on the test split's first episodes,
+whatever its seed. Runs live in ``runs_dir/<budget>[-<preset>]/<agent>-seed<S>/`` and results in
+``.../results/<id>.json``: an interrupted reproduce resumes, a finished one only redraws.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import time
+from pathlib import Path
+from typing import Any
+
+from ..agents import AGENTS, preset, preset_scenario
+from ..config import ScenarioConfig
+from ..evaluation import EvaluationResult
+from ..experiment import (
+    PLANNER_METHODS,
+    Budget,
+    curves_csv,
+    figure2,
+    human_row,
+    run_dir_of,
+    table1,
+    table1_csv,
+    table1_markdown,
+)
+from ..files import write_text_atomic
+from .backends import Backend, LocalBackend
+from .groups import DEFAULT_GROUP_SIZE, seed_groups
+from .jobs import JobSpec, group_key, make_specs
+from .runner import read_result, run_sweep
+
+
+def reproduce_specs(budget: Budget, seeds: list[int], scenario: ScenarioConfig, preset_name: str) -> list[JobSpec]:
+    """The agents' jobs for every seed and the planners' for one (they do not learn: every seed would
+    give the same result), all on the same test episodes."""
+    common = dict(train_episodes=budget.train_episodes, test_episodes=budget.test_episodes, scenario=scenario,
+                  split="test", shared_episodes=True)
+    probs = [scenario.adversary_lane_change_prob]
+    return (make_specs(list(AGENTS), seeds, probs, dqn=preset(preset_name), **common)
+            + make_specs(list(PLANNER_METHODS), [0], probs, **common))
+
+
+def reproduce(*, full: bool = False, seeds: list[int] | None = None, out_dir: str | Path = "results",
+              runs_dir: str | Path = "runs", workers: int | None = None, budget: Budget | None = None,
+              human_records: str | Path | None = None, scenario: ScenarioConfig | None = None,
+              progress: bool = True, group_size: int = DEFAULT_GROUP_SIZE, preset_name: str = "paper",
+              backend: Backend | None = None) -> dict[str, Any]:
+    """Train the three agents (with the learner preset ``preset_name``), test them and P1-P3, write
+    Table 1 and Figure 2 under ``out_dir``."""
+    started = time.monotonic()
+    budget = budget or Budget.named(full)
+    seeds = seeds or [0]
+    scenario = scenario or ScenarioConfig()
+    out_dir = Path(out_dir)
+    specs = reproduce_specs(budget, seeds, scenario, preset_name)
+    folder = run_dir_of(Path(runs_dir), budget, "", 0, preset_name).parent  # runs/<budget>[-<preset>]
+    if backend is None:
+        n_jobs = len(seed_groups([group_key(s) for s in specs], group_size))
+        backend = LocalBackend(workers or min(n_jobs, os.cpu_count() or 1))
+    report = run_sweep(specs, folder, backend, progress=progress, group_size=group_size,
+                       run_dir=lambda spec: run_dir_of(Path(runs_dir), budget, spec.method, spec.seed, preset_name))
+    if report.failed:
+        first = next(iter(report.failed.values()))
+        if first.exception is not None:
+            raise first.exception from RuntimeError(f"in the worker:\n{first.traceback}")
+        raise RuntimeError(f"training or testing failed: {first.error}\n{first.traceback}")
+    results = {spec.id: read_result(folder.resolve(), spec) for spec in specs}
+    evals: dict[str, list[EvaluationResult]] = {}
+    for spec in sorted(specs, key=lambda s: s.seed):
+        evals.setdefault(spec.method, []).append(EvaluationResult.from_dict(results[spec.id]["evaluation"]))
+    evals = {m: evals[m] for m in [*AGENTS, *PLANNER_METHODS]}
+    table = table1(evals, human_row(human_records), budget)
+    table["seeds"] = len(seeds)
+    table["preset"] = {"name": preset_name, "overrides": preset(preset_name), "scenario": preset_scenario(preset_name)}
+    table["wall_s"] = {"train_and_test": time.monotonic() - started}
+    curves = [row for spec in sorted(specs, key=lambda s: (s.method, s.seed)) if spec.learns
+              for row in results[spec.id]["curve"]]
+    out_dir.mkdir(parents=True, exist_ok=True)
+    write_text_atomic(out_dir / "table1.md", table1_markdown(table))
+    write_text_atomic(out_dir / "table1.csv", table1_csv(table))
+    write_text_atomic(out_dir / "table1.json", json.dumps(table, indent=2))
+    write_text_atomic(out_dir / "figure2.csv", curves_csv(curves))
+    write_text_atomic(out_dir / "evaluations.json",  # every test episode, for checking the table
+                      json.dumps({m: [r.to_dict() for r in rs] for m, rs in evals.items()}))
+    figure2(curves, out_dir / "figure2.png", budget)
+    table["wall_s"]["total"] = time.monotonic() - started
+    return table
+

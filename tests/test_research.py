@@ -1,0 +1,95 @@
+"""The research helpers the docs rely on: the collision-cause classifier on hand-built scenes with known
+causes, and the ablation's arms and summary."""
+
+import json
+
+import numpy as np
+import pytest
+
+from advdrive import PlacedVehicle, Scene
+from advdrive.config import ScenarioConfig
+from advdrive.research import ablation
+from advdrive.research.causes import cause, classify, met_vehicle
+from advdrive.sim.layout import ACCELERATE, NO_ACTION, SWITCH_RIGHT
+
+CARS = ScenarioConfig(adversary_lane_change_prob=0.0)
+
+
+def _row(dy_m, speed_mps, gap_m=1.0, dx_m=0.0, lateral_speed_mps=0.0, length_m=4.0):
+    return {"dy_m": dy_m, "dx_m": dx_m, "gap_m": gap_m, "speed_mps": speed_mps,
+            "lateral_speed_mps": lateral_speed_mps, "length_m": length_m}
+
+
+@pytest.mark.parametrize(("switching", "row", "expected"), [
+    (False, _row(+5.0, 10.0), "ran into its leader"),
+    (False, _row(-5.0, 30.0), "hit from behind"),
+    (True, _row(+0.5, 20.0, gap_m=-3.0), "switched into an occupied gap"),
+    (True, _row(-6.0, 30.0), "cut in front of a faster follower"),
+    (True, _row(+6.0, 10.0), "cut in behind a slower leader"),
+    (False, _row(+1.0, 20.0, dx_m=+2.0, lateral_speed_mps=-2.0), "adversary cut in"),  # coming from the right
+    (False, None, "other"),
+])
+def test_each_cause_from_the_ego_and_the_vehicle_it_met(switching, row, expected):
+    assert cause(switching, 20.0, row) == expected
+
+
+def test_the_vehicle_met_is_the_nearest_overlapping_one_within_the_safety_zone():
+    vehicles = {"present": np.array([[True, True, True]]), "dx_m": np.array([[0.0, 0.0, 3.6]]),
+                "width_m": np.array([[2.0, 2.0, 2.0]]), "gap_m": np.array([[5.0, 1.5, 0.5]])}
+    assert met_vehicle(vehicles, 0, safety_m=2.0) == 1  # the one in the next lane does not overlap
+    assert met_vehicle(vehicles, 0, safety_m=1.0) is None  # 1.5 m is outside a 1 m zone
+
+
+def _scene_policy(action):
+    return lambda obs, infos, rng: np.full(len(obs), action)
+
+
+def test_a_scene_that_runs_into_a_slow_leader_is_classified_so():
+    scene = Scene(ego_lane=0, ego_speed_kmh=80.0, others=[PlacedVehicle(lane=0, dy_m=12.0, speed_kmh=10.0,
+                                                                        desired_speed_kmh=10.0)])
+    result = _classify_scene(scene, _scene_policy(ACCELERATE))
+    assert result["outcomes"] in ({"collision": 1}, {"safety": 1})
+    assert result["events"][0]["cause"] == "ran into its leader"
+
+
+def test_a_switch_into_a_car_alongside_is_classified_so():
+    scene = Scene(ego_lane=0, ego_speed_kmh=60.0, others=[PlacedVehicle(lane=1, dy_m=0.0, speed_kmh=60.0)])
+    result = _classify_scene(scene, _scene_policy(SWITCH_RIGHT))
+    assert result["outcomes"] == {"collision": 1}
+    assert result["events"][0]["cause"] == "switched into an occupied gap"
+
+
+def _classify_scene(scene, policy):
+    return classify(policy, CARS, episodes=1, seed=0, num_envs=1, scene=scene)
+
+
+def test_no_action_on_an_empty_road_has_no_events():
+    result = classify(_scene_policy(NO_ACTION), CARS.replace(n_others=0, n_adversaries=0, max_steps=50), 2, seed=0,
+                      num_envs=2)
+    assert result["outcomes"] == {"timeout": 2} and result["events"] == []
+
+
+def test_every_ablation_arm_builds_valid_specs():
+    from advdrive.sweep import make_specs
+
+    for arm in ablation.ARMS:
+        specs = make_specs(["ours-p1", "primitive"], [0], [0.0], train_episodes=10, test_episodes=5,
+                           split="validation", **ablation.arm_options(arm))
+        assert all(s.dqn_config() for s in specs)
+    assert set(ablation.DEFAULT_ARMS.split(",")) <= set(ablation.ARMS)
+
+
+def test_the_ablation_summary_is_over_the_seeds_of_each_cell(tmp_path):
+    for seed, collided in enumerate((2, 4, 6)):
+        rates = {o: {"rate": 0.0} for o in ablation.METRICS}
+        rates["collision"]["rate"] = collided / 100
+        result = {"spec": {"method": "primitive", "adversary_prob": 0.0, "split": "validation", "train_episodes": 9},
+                  "evaluation": {"rates": rates, "mean_length_steps": 80.0 * 8}}
+        path = tmp_path / "interval8" / "results" / "primitive" / "p0" / f"seed{seed}.json"
+        path.parent.mkdir(parents=True, exist_ok=True)
+        path.write_text(json.dumps(result))
+    summary = ablation.summarise(tmp_path, ["interval8"])
+    (row,) = summary["rows"]
+    assert row["seeds"] == 3 and row["collision"]["mean"] == pytest.approx(4.0)
+    assert row["decisions_per_episode"]["mean"] == pytest.approx(80.0)  # steps / the arm's decision interval
+    assert "| interval8 | primitive | 0 | 3 |" in ablation.markdown(summary, 9, 5)
