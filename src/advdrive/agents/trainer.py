@@ -84,7 +84,7 @@ class Trainer:
             learner.replay.start(self.rows_of(flat, k))
 
     def make_optimizer(self) -> torch.optim.Optimizer:
-        return torch.optim.Adam(self.online.parameters, learner=self.cfg.learning_rate, fused=True)
+        return torch.optim.Adam(self.online.parameters, lr=self.cfg.learning_rate, fused=True)
 
     def make_env(self, num_envs: int):
         return make_env(self.cfg, num_envs)
