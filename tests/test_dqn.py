@@ -148,17 +148,25 @@ def test_target_network_copies_the_online_network_every_target_update_steps(tmp_
     assert syncs == 6
 
 
-def test_a_learner_in_a_stack_trains_exactly_as_it_does_alone(tmp_path):
-    small = dict(episodes=30, buffer_size=2_000, learning_starts=100, num_envs=4)
-    alone = train(DQNConfig(agent="ours-p1", seed=1, **small), tmp_path / "alone", progress=False)
-    logs = train_seeds([DQNConfig(agent="ours-p1", seed=s, **small) for s in (0, 1, 2)],
-                       [tmp_path / f"seed{s}" for s in (0, 1, 2)], progress=False)
+STACK_SMALL = dict(episodes=30, buffer_size=2_000, learning_starts=100, num_envs=4)
+
+
+@pytest.mark.parametrize(("agent", "options"), [
+    ("primitive", {}), ("ours-p1", {}), ("ours-p3", {}),
+    ("primitive", {"dueling": True, "target_polyak": 0.01, "hidden_sizes": (16,)}),
+    ("primitive", {"prioritized_replay": True, "n_step": 3, "double_dqn": True}),
+])
+def test_a_learner_in_a_stack_trains_bit_for_bit_as_it_does_alone(tmp_path, agent, options):
+    """Same log and the same weights to the last bit, alone or with two others (StackedParameter)."""
+    cfg = DQNConfig(agent=agent, seed=1, **STACK_SMALL, **options)
+    alone = train(cfg, tmp_path / "alone", progress=False)
+    logs = train_seeds([dataclasses.replace(cfg, seed=s) for s in (0, 1, 2)], [tmp_path / f"seed{s}" for s in (0, 1, 2)],
+                       progress=False)
     assert logs[1] == alone
     assert logs[0] != logs[1] != logs[2]
     a, _ = load_model(tmp_path / "alone")
     b, _ = load_model(tmp_path / "seed1")
-    for name, value in a.state_dict().items():  # baddbmm over 3 learners rounds like addmm over one
-        torch.testing.assert_close(b.state_dict()[name], value, atol=1e-6, rtol=0)
+    assert all(torch.equal(b.state_dict()[name], value) for name, value in a.state_dict().items())
 
 
 def test_learners_in_one_stack_must_differ_only_by_seed(tmp_path):

@@ -133,21 +133,30 @@ def snapshots(run_dir: Path) -> list[tuple[int, Path]]:
     return sorted(found)
 
 
-def save_checkpoint(run_dir: Path, model: dict[str, torch.Tensor], arrays: dict[str, np.ndarray],
-                    config: dict[str, Any]) -> None:
-    """Write ``checkpoint/`` of ``run_dir`` atomically: a fresh directory, then renames."""
+def write_checkpoint(run_dir: Path, model: dict[str, torch.Tensor], arrays: dict[str, np.ndarray],
+                     config: dict[str, Any]) -> tuple[Path, Path]:
+    """Write a complete checkpoint into a fresh ``.checkpoint-*`` directory of ``run_dir``, used by
+    nothing until :func:`commit_checkpoints`; returns (run_dir, that directory)."""
     run_dir.mkdir(parents=True, exist_ok=True)
     tmp = Path(tempfile.mkdtemp(dir=run_dir, prefix=".checkpoint-"))
     tmp.chmod(0o755)
     save_model(tmp / MODEL_FILE, model, config)
     save_numpy({k: np.ascontiguousarray(v) for k, v in arrays.items()}, str(tmp / STATE_FILE),
                metadata={"format": STATE_FORMAT, "config": json.dumps(config)})
-    current, old = run_dir / "checkpoint", run_dir / "checkpoint.old"
-    shutil.rmtree(old, ignore_errors=True)
-    if current.exists():
-        os.replace(current, old)
-    os.replace(tmp, current)
-    shutil.rmtree(old, ignore_errors=True)
+    return run_dir, tmp
+
+
+def commit_checkpoints(written: list[tuple[Path, Path]]) -> None:
+    """Make written checkpoints the runs' ``checkpoint/``, by renames only (milliseconds for all of a
+    stack's learners, against seconds for writing them): a kill while they are written leaves every
+    learner at its previous checkpoint, so the stack resumes together."""
+    for run_dir, tmp in written:
+        current, old = run_dir / "checkpoint", run_dir / "checkpoint.old"
+        shutil.rmtree(old, ignore_errors=True)
+        if current.exists():
+            os.replace(current, old)
+        os.replace(tmp, current)
+        shutil.rmtree(old, ignore_errors=True)
 
 
 def _state_config(state_dir: Path) -> dict[str, Any]:

@@ -39,13 +39,55 @@ def q_network(n_inputs: int, n_actions: int, hidden_sizes=(128, 128, 128), dueli
     return nn.Sequential(*layers)
 
 
+class StackedParameter:
+    """One parameter of K learners, as the optimizer sees it: one ``(K, ...)`` tensor, or K ``(1, ...)``
+    tensors when a learner's share is not a whole number of ``ALIGN`` elements.
+
+    Why: fused Adam (and ``lerp``) run a SIMD loop over a tensor and a scalar loop over its last few
+    elements, and the two round differently. In one stacked tensor, which of a learner's elements
+    fall in that tail depends on how many learners share it, so a learner's weights would depend on
+    its stack. Whole blocks of 64 floats (4 AVX-512 vectors) never leave a tail inside a learner's
+    share; a share that is not whole gets a tensor of its own, as it has when it trains alone."""
+
+    ALIGN = 64
+
+    def __init__(self, value: torch.Tensor):
+        value = value.detach()
+        self.split = len(value) > 1 and value[0].numel() % self.ALIGN != 0
+        parts = [value[k:k + 1] for k in range(len(value))] if self.split else [value]
+        self.leaves = [p.clone().requires_grad_(True) for p in parts]
+
+    def value(self) -> torch.Tensor:
+        """The ``(K, ...)`` tensor of all learners (a concatenation when split: gradients flow to each)."""
+        return torch.cat(self.leaves) if self.split else self.leaves[0]
+
+    def leaf_of(self, k: int) -> tuple[torch.Tensor, int]:
+        """The leaf tensor holding learner k, and learner k's index in it."""
+        return (self.leaves[k], 0) if self.split else (self.leaves[0], k)
+
+    def learner(self, k: int) -> torch.Tensor:
+        leaf, j = self.leaf_of(k)
+        return leaf[j]
+
+    def grad_norms(self) -> torch.Tensor:
+        """(K,) the 2-norm of each learner's gradient."""
+        return torch.cat([torch.linalg.vector_norm(leaf.grad.flatten(1), dim=1) for leaf in self.leaves])
+
+    def scale_grads(self, scale: torch.Tensor) -> None:
+        """Multiply learner k's gradient by ``scale[k]``."""
+        for i, leaf in enumerate(self.leaves):
+            rows = scale[i:i + 1] if self.split else scale
+            leaf.grad.mul_(rows.view(-1, *([1] * (leaf.grad.dim() - 1))))
+
+
 class StackedQ:
     """K copies of :func:`q_network`, weights ``(K, in, out)`` and biases ``(K, 1, out)`` per layer,
-    evaluated for all learners at once with ``torch.baddbmm``; learner k only ever touches slice k."""
+    evaluated for all learners at once with ``torch.baddbmm``; learner k only ever touches slice k,
+    and its numbers do not depend on how many learners share the stack (:class:`StackedParameter`)."""
 
     def __init__(self, weights: list[torch.Tensor], biases: list[torch.Tensor], dueling: bool = False):
-        self.weights = [w.detach().clone().requires_grad_(True) for w in weights]
-        self.biases = [b.detach().clone().requires_grad_(True) for b in biases]
+        self.weights = [StackedParameter(w) for w in weights]
+        self.biases = [StackedParameter(b) for b in biases]
         self.dueling = dueling
 
     @classmethod
@@ -56,31 +98,45 @@ class StackedQ:
         return cls(weights, biases, dueling=isinstance(nets[0][-1], DuelingCombine))
 
     @property
-    def parameters(self) -> list[torch.Tensor]:
+    def stacked(self) -> list[StackedParameter]:
+        """The parameters, weights first: the order of checkpoint names (``adam.<i>.*``)."""
         return self.weights + self.biases
+
+    @property
+    def parameters(self) -> list[torch.Tensor]:
+        """The tensors an optimizer updates."""
+        return [leaf for p in self.stacked for leaf in p.leaves]
 
     def __call__(self, x: torch.Tensor) -> torch.Tensor:
         """(K, B, inputs) -> (K, B, actions)."""
         last = len(self.weights) - 1
         for i, (w, b) in enumerate(zip(self.weights, self.biases, strict=True)):
-            x = torch.baddbmm(b, x, w)
+            x = torch.baddbmm(b.value(), x, w.value())
             if i < last:
                 x = torch.tanh(x)
         return dueling_q(x) if self.dueling else x
+
+    def grad_norms(self) -> torch.Tensor:
+        """(K,) each learner's global gradient norm, as ``clip_grad_norm_`` computes it for one network."""
+        return torch.linalg.vector_norm(torch.stack([p.grad_norms() for p in self.stacked]), dim=0)
+
+    def scale_grads(self, scale: torch.Tensor) -> None:
+        for p in self.stacked:
+            p.scale_grads(scale)
 
     def state_dict(self, k: int) -> dict[str, torch.Tensor]:
         """Learner k's weights in :func:`q_network`'s layout (``"0.weight"`` is (out, in))."""
         out = {}
         for i, (w, b) in enumerate(zip(self.weights, self.biases, strict=True)):
-            out[f"{2 * i}.weight"] = w[k].detach().T.contiguous()
-            out[f"{2 * i}.bias"] = b[k, 0].detach().clone()
+            out[f"{2 * i}.weight"] = w.learner(k).detach().T.contiguous()
+            out[f"{2 * i}.bias"] = b.learner(k)[0].detach().clone()
         return out
 
     def load_state_dict(self, k: int, tensors: dict[str, torch.Tensor]) -> None:
         with torch.no_grad():
             for i, (w, b) in enumerate(zip(self.weights, self.biases, strict=True)):
-                w[k] = tensors[f"{2 * i}.weight"].T
-                b[k, 0] = tensors[f"{2 * i}.bias"]
+                w.learner(k)[...] = tensors[f"{2 * i}.weight"].T
+                b.learner(k)[0] = tensors[f"{2 * i}.bias"]
 
     def copy_from(self, other: StackedQ) -> None:
         with torch.no_grad():
@@ -89,7 +145,9 @@ class StackedQ:
 
     def keep(self, rows: list[int]) -> StackedQ:
         """The learners ``rows`` only, as a new stack."""
-        return StackedQ([w[rows] for w in self.weights], [b[rows] for b in self.biases], self.dueling)
+        with torch.no_grad():
+            return StackedQ([w.value()[rows] for w in self.weights], [b.value()[rows] for b in self.biases],
+                            self.dueling)
 
     def blend_from(self, other: StackedQ, tau: float) -> None:
         """Polyak averaging: self <- tau * other + (1 - tau) * self."""

@@ -34,9 +34,7 @@ def learner_arrays(trainer: Trainer, k: int) -> dict[str, np.ndarray]:
     A finished learner has no future: its replay buffer (GBs) is left out of its last checkpoint."""
     learner = trainer.learners[k]
     arrays = {f"target.{name}": v.numpy() for name, v in trainer.target.state_dict(k).items()}
-    for slot, values in adam_slots(trainer.optimizer, trainer.online.parameters).items():
-        for i, v in enumerate(values):
-            arrays[f"adam.{i}.{slot}"] = (v if slot == "step" else v[k]).detach().numpy().copy()
+    arrays.update(adam_arrays(trainer.optimizer, trainer.online, k))
     if not learner.finished:
         arrays.update(learner.replay.state_arrays())
     arrays.update({name: trainer.rows_of(v, k) for name, v in trainer.env.unwrapped.get_state().items()})
@@ -62,13 +60,7 @@ def restore_learner(trainer: Trainer, k: int, model: dict[str, torch.Tensor], ar
     trainer.online.load_state_dict(k, model)
     trainer.target.load_state_dict(k, {name[len("target."):]: torch.from_numpy(v)
                                        for name, v in arrays.items() if name.startswith("target.")})
-    if "adam.0.step" in arrays:
-        for i, p in enumerate(trainer.online.parameters):
-            slots = trainer.optimizer.state.setdefault(p, {})
-            for slot in ("exp_avg", "exp_avg_sq"):
-                moments = slots.setdefault(slot, torch.zeros_like(p.detach()))
-                moments[k] = torch.from_numpy(arrays[f"adam.{i}.{slot}"])
-            slots["step"] = torch.from_numpy(arrays[f"adam.{i}.step"]).clone()
+    load_adam_arrays(trainer.optimizer, trainer.online, k, arrays)
     learner.replay.load_state_arrays(arrays)
     learner.env_steps = int(arrays["counters"][2])
     learner.rng.bit_generator.state = generator_state(arrays["rng"])
@@ -87,39 +79,54 @@ def keep_learners(trainer: Trainer, keep: list[int]) -> None:
     sim_state = trainer.env.unwrapped.get_state()
     kept_state = {name: np.concatenate([trainer.rows_of(v, k) for k in keep]) for name, v in sim_state.items()}
     old_rows = np.concatenate([np.arange(k * n, (k + 1) * n) for k in keep])
-    adam = adam_slots(trainer.optimizer, trainer.online.parameters)
+    moments = [adam_arrays(trainer.optimizer, trainer.online, k) for k in keep]
     trainer.learners = [trainer.learners[k] for k in keep]
     trainer.online, trainer.target = trainer.online.keep(keep), trainer.target.keep(keep)
     trainer.optimizer = trainer.make_optimizer()
-    load_adam_slots(trainer.optimizer, trainer.online.parameters,
-                    {name: values if name == "step" else [v[keep] for v in values] for name, values in adam.items()})
+    for k, arrays in enumerate(moments):
+        load_adam_arrays(trainer.optimizer, trainer.online, k, arrays)
     trainer.env.close()
     trainer.env = trainer.make_env(n * len(keep))
     trainer.obs, trainer.infos = trainer.env.set_state(kept_state)
     trainer.book.keep(old_rows)
 
 
-def save_learner(trainer: Trainer, k: int) -> None:
-    learner = trainer.learners[k]
-    checkpoint.save_checkpoint(learner.run_dir, trainer.online.state_dict(k), learner_arrays(trainer, k),
-                               learner.cfg.to_dict())
+def save_learners(trainer: Trainer, ks: list[int]) -> None:
+    """Checkpoint learners ``ks`` together: every file is written before any is put in place."""
+    written = []
+    for k in ks:
+        learner = trainer.learners[k]
+        written.append(checkpoint.write_checkpoint(learner.run_dir, trainer.online.state_dict(k),
+                                                   learner_arrays(trainer, k), learner.cfg.to_dict()))
+    checkpoint.commit_checkpoints(written)
 
 
 # ---- the pieces, each a pair of inverses ------------------------------------------------------
-def adam_slots(optimizer: torch.optim.Optimizer, params: list[torch.Tensor]) -> dict[str, list[torch.Tensor]]:
-    """Adam's moments per stacked parameter (all learners), and its step count."""
+def adam_arrays(optimizer: torch.optim.Optimizer, online, k: int) -> dict[str, np.ndarray]:
+    """Learner k's Adam moments and step count, per parameter of the stack ``online`` (``adam.<i>.<slot>``);
+    none before the first update."""
     state = optimizer.state
-    if not all(p in state for p in params):
+    if not all(p in state for p in online.parameters):
         return {}
-    return {slot: [state[p][slot] for p in params] for slot in ADAM_SLOTS}
+    arrays = {}
+    for i, param in enumerate(online.stacked):
+        leaf, j = param.leaf_of(k)
+        for slot in ADAM_SLOTS:
+            value = state[leaf][slot]
+            arrays[f"adam.{i}.{slot}"] = (value if slot == "step" else value[j]).detach().numpy().copy()
+    return arrays
 
 
-def load_adam_slots(optimizer: torch.optim.Optimizer, params: list[torch.Tensor],
-                    slots: dict[str, list[torch.Tensor]]) -> None:
-    if not slots:
+def load_adam_arrays(optimizer: torch.optim.Optimizer, online, k: int, arrays: dict[str, np.ndarray]) -> None:
+    if "adam.0.step" not in arrays:
         return
-    for i, p in enumerate(params):
-        optimizer.state[p] = {name: values[i].clone() for name, values in slots.items()}
+    for i, param in enumerate(online.stacked):
+        leaf, j = param.leaf_of(k)
+        slots = optimizer.state.setdefault(leaf, {})
+        for slot in ("exp_avg", "exp_avg_sq"):
+            moments = slots.setdefault(slot, torch.zeros_like(leaf.detach()))
+            moments[j] = torch.from_numpy(arrays[f"adam.{i}.{slot}"])
+        slots["step"] = torch.from_numpy(arrays[f"adam.{i}.step"]).clone()
 
 
 def generator_words(rng: np.random.Generator) -> np.ndarray:

@@ -27,7 +27,7 @@ from .config import DQNConfig, check_stack
 from .monitor import ProgressBar, StopRequest, tensorboard, write_scalars
 from .networks import StackedQ, fresh_networks
 from .replay import ReplayBuffer, sample_stacked
-from .update import dqn_update, epsilon_at, priority_beta_at
+from .update import dqn_update, epsilon_at, make_optimizer, priority_beta_at
 
 
 @dataclass
@@ -84,7 +84,7 @@ class Trainer:
             learner.replay.start(self.rows_of(flat, k))
 
     def make_optimizer(self) -> torch.optim.Optimizer:
-        return torch.optim.Adam(self.online.parameters, lr=self.cfg.learning_rate, fused=True)
+        return make_optimizer(self.online, self.cfg)
 
     def make_env(self, num_envs: int):
         return make_env(self.cfg, num_envs)
@@ -216,17 +216,15 @@ class Trainer:
     def _retire_finished(self) -> None:
         """Checkpoint the learners that have their episodes and go on with the others only."""
         keep = [k for k, learner in enumerate(self.learners) if not learner.finished]
-        for k, learner in enumerate(self.learners):
-            if learner.finished:
-                resume.save_learner(self, k)
+        resume.save_learners(self, [k for k, learner in enumerate(self.learners) if learner.finished])
         if keep:
             resume.keep_learners(self, keep)
         else:
             self.learners = []
 
     def save(self) -> None:
-        for k in range(self.n_learners):
-            resume.save_learner(self, k)
+        """Checkpoint every learner of the stack, all written before any is committed."""
+        resume.save_learners(self, list(range(self.n_learners)))
 
     def _report(self, learners: Sequence[Learner], rate: float) -> None:
         self.on_progress({"episodes": sum(len(learner.log) for learner in learners),

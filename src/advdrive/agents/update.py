@@ -59,14 +59,10 @@ def dqn_update(online: StackedQ, target: StackedQ, optimizer: torch.optim.Optimi
     losses = per_transition.mean(dim=1)
     optimizer.zero_grad(set_to_none=True)
     losses.sum().backward()
-    grads = [p.grad for p in online.parameters]
     # per-learner global norm, as clip_grad_norm_ computes it (vector_norm; a pow-and-sum costs 3x more)
-    norms = torch.linalg.vector_norm(torch.stack([torch.linalg.vector_norm(g.flatten(1), dim=1) for g in grads]),
-                                     dim=0)
-    scale = (max_grad_norm / (norms + 1e-6)).clamp(max=1.0)
+    scale = (max_grad_norm / (online.grad_norms() + 1e-6)).clamp(max=1.0)
     if bool((scale < 1.0).any()):  # where no clip binds the scale is exactly 1: skip the multiplies
-        for g in grads:
-            g.mul_(scale.view(-1, *([1] * (g.dim() - 1))))
+        online.scale_grads(scale)
     optimizer.step()
     return losses.detach(), (y - q_taken).detach().abs()
 
