@@ -12,10 +12,14 @@ redesign of the modules behind it):
   weights and ``selection.json``;
 - ``stack-primitive-paper``: the same for seeds 0-2 trained stacked in one process (all three runs);
 - ``test-<agent>-tuned``: 200 greedy test episodes of the tuned 300-episode runs (the acting path
-  with a decision interval and, for ours-p1, a planner as an option).
+  with a decision interval and, for ours-p1, a planner as an option), as the episodes of each env in
+  order (and the rates, and chosen-action shares). Not the order in which envs finished them: since
+  the redesign an agent acts through the training wrappers, whose decisions fall at the same time in
+  every env, so episodes of different envs finish in another order than before, the same episodes.
 
-The record is ``scripts/behaviour_fingerprint.json``; a change that is meant to alter behaviour
-rewrites it in the same commit and says why.
+The record is ``scripts/behaviour_fingerprint.json``: ``expected`` holds the fingerprints of the
+code as it is, ``changes`` every change that was meant to alter some of them (which, from what, and
+why); such a change rewrites the record in the same commit (``--write --why "..."``).
 """
 
 from __future__ import annotations
@@ -81,7 +85,11 @@ def agent_test(work: Path, agent: str) -> str:
     assert advdrive(["evaluate", "--policy", agent, "--checkpoint", str(run), "--episodes", "200", "--seed", "10000",
                      "--set", "grid_motion_channel=true", "--out", str(out)]) == 0
     result = json.loads(out.read_text())
-    return hashlib.sha256(json.dumps([result["per_episode"], result["rates"], result["chosen_actions"]],
+    episodes = result["per_episode"]
+    by_env: dict[int, list] = {}
+    for i, env in enumerate(episodes["env"]):
+        by_env.setdefault(env, []).append([episodes[k][i] for k in ("outcome", "length", "mean_speed_kmh", "return")])
+    return hashlib.sha256(json.dumps([sorted(by_env.items()), result["rates"], result["chosen_actions"]],
                                      sort_keys=True).encode()).hexdigest()
 
 
@@ -91,7 +99,7 @@ def fingerprints(only: list[str] | None) -> dict[str, str]:
         for preset in PRESETS:
             jobs[f"train-{agent}-{preset}"] = lambda work, a=agent, p=preset: training_run(work, a, p)
     jobs["stack-primitive-paper"] = stacked_run
-    for agent in ("primitive", "ours-p1"):
+    for agent in AGENTS:
         jobs[f"test-{agent}-tuned"] = lambda work, a=agent: agent_test(work, a)
     out = {}
     with tempfile.TemporaryDirectory() as tmp:
@@ -108,15 +116,22 @@ def main() -> int:
     parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     parser.add_argument("--write", action="store_true", help="record the fingerprints instead of comparing")
     parser.add_argument("--only", nargs="*", help="just these fingerprints")
+    parser.add_argument("--why", help="with --write: why the fingerprints that change are meant to change")
     args = parser.parse_args()
     found = fingerprints(args.only)
+    record = json.loads(RECORD.read_text()) if RECORD.is_file() else {"expected": {}, "changes": []}
+    expected = record["expected"]
     if args.write:
-        record = json.loads(RECORD.read_text()) if RECORD.is_file() else {}
-        RECORD.write_text(json.dumps({**record, **found}, indent=2) + "\n")
+        changed = {k: {"from": expected[k], "to": v} for k, v in found.items() if k in expected and expected[k] != v}
+        if changed:
+            if not args.why:
+                parser.error(f"{sorted(changed)} change: say why with --why")
+            record["changes"].append({"changed": changed, "why": args.why})
+        expected.update(found)
+        RECORD.write_text(json.dumps(record, indent=2) + "\n")
         print(f"wrote {RECORD}")
         return 0
-    record = json.loads(RECORD.read_text())
-    differ = [name for name, value in found.items() if record.get(name) != value]
+    differ = [name for name, value in found.items() if expected.get(name) != value]
     for name in found:
         print(f"{'DIFFERS' if name in differ else 'same   '} {name}")
     return 1 if differ else 0

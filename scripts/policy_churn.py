@@ -33,7 +33,7 @@ def main() -> None:
     with tempfile.TemporaryDirectory() as scratch:
         trainer = Trainer([cfg], [scratch], progress=False)
         model, arrays, _ = checkpoint.read_state(checkpoint.state_dir_of(Path(args.run_dir)))
-        resume.restore_learner(trainer, 0, model, arrays)
+        resume.set_learner_state(trainer, 0, model, arrays)
         probe = torch.from_numpy(trainer.learners[0].replay.sample(args.probe, np.random.default_rng(0))["obs"])[None]
         names = list(ACTION_NAMES) + list(cfg.planners)
         print("updates   " + "  ".join(f"{n:>12s}" for n in names))

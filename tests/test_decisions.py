@@ -50,19 +50,18 @@ def test_a_decision_interval_below_one_is_refused():
 
 
 def test_a_trained_agent_decides_at_episode_steps_0_k_2k_when_tested(tmp_path):
+    """A greedy agent acts through the wrappers it trained with: every decision falls at a step 0, k, 2k, ..."""
     from advdrive.agents import DQNConfig, GreedyAgent, train
 
     train(DQNConfig(agent="ours-p1", decision_interval=K, episodes=6, num_envs=2, buffer_size=1000,
                     learning_starts=50), tmp_path, progress=False)
     agent = GreedyAgent.from_checkpoint(tmp_path)
-    env = gym.make_vec(advdrive.ENV_ID, num_envs=4, vectorization_mode="vector_entry_point")
+    env = agent.wrap_env(gym.make_vec(advdrive.ENV_ID, num_envs=4, vectorization_mode="vector_entry_point"))
     obs, infos = env.reset(seed=3)
-    previous = None
-    for _ in range(60):
-        step = infos["step"].copy()
-        actions = agent(obs, infos)
-        if previous is not None:
-            changed = agent.last_chosen != previous
-            assert not (changed & (step % K != 0)).any(), "a choice changed between decisions"
-        previous = agent.last_chosen.copy()
-        obs, _, _, _, infos = env.step(actions)
+    decisions = 0
+    for _ in range(40):
+        deciding = ~env.unwrapped.autoresetting  # the others' next step is an autoreset, not a decision
+        assert (infos["step"][deciding] % K == 0).all(), "a decision fell between steps 0, k, 2k, ..."
+        decisions += int(deciding.sum())
+        obs, _, _, _, infos = env.step(agent(obs, infos))
+    assert decisions > 100

@@ -160,8 +160,8 @@ def test_a_learner_in_a_stack_trains_bit_for_bit_as_it_does_alone(tmp_path, agen
     """Same log and the same weights to the last bit, alone or with two others (StackedParameter)."""
     cfg = DQNConfig(agent=agent, seed=1, **STACK_SMALL, **options)
     alone = train(cfg, tmp_path / "alone", progress=False)
-    logs = train_seeds([dataclasses.replace(cfg, seed=s) for s in (0, 1, 2)], [tmp_path / f"seed{s}" for s in (0, 1, 2)],
-                       progress=False)
+    logs = train_seeds([dataclasses.replace(cfg, seed=s) for s in (0, 1, 2)],
+                       [tmp_path / f"seed{s}" for s in (0, 1, 2)], progress=False)
     assert logs[1] == alone
     assert logs[0] != logs[1] != logs[2]
     a, _ = load_model(tmp_path / "alone")

@@ -87,3 +87,35 @@ def test_bad_actions_and_missing_vehicle_list_are_clear_errors():
         SingleStepOptions(gym.make(advdrive.ENV_ID), planners=[])
     with pytest.raises(ValueError, match="must be callable"):
         SingleStepOptions(gym.make(advdrive.ENV_ID), planners=["p1"])
+
+
+def _p1_trajectory_of_env0(env1_asks: bool, steps: int = 400):
+    """Env 0 asks P1 on alternate steps; env 1 asks it always or never. Env 0's speeds, step by step."""
+    env = VectorSingleStepOptions(gym.make_vec(advdrive.ENV_ID, num_envs=2, vectorization_mode="vector_entry_point",
+                                               config={"adversary_lane_change_prob": 0.0}), [P1()])
+    env.reset(seed=7)
+    speeds = []
+    for t in range(steps):
+        actions = np.array([4 if t % 3 else NO_ACTION, 4 if env1_asks else NO_ACTION])
+        _, _, _, _, infos = env.step(actions)
+        speeds.append(infos["speed_kmh"][0])
+    return np.array(speeds)
+
+
+def test_what_one_env_asks_its_planner_never_changes_another_envs_answers():
+    """P1 keeps a controller state per env; an env that did not ask must not move it (issue 17, item 4)."""
+    np.testing.assert_array_equal(_p1_trajectory_of_env0(True), _p1_trajectory_of_env0(False))
+
+
+def test_the_planners_state_goes_with_the_envs_state():
+    env = VectorSingleStepOptions(gym.make_vec(advdrive.ENV_ID, num_envs=2, vectorization_mode="vector_entry_point"),
+                                  [P1()])
+    env.reset(seed=3)
+    for _ in range(30):
+        env.step(np.array([4, 4]))
+    saved = env.get_state()
+    assert {"planner.p1.pid.integral", "planner.p1.pid.last_step", "sim.vehicles"} <= set(saved)
+    after = [env.step(np.array([4, 4]))[4]["speed_kmh"].copy() for _ in range(50)]
+    env.set_state(saved)
+    again = [env.step(np.array([4, 4]))[4]["speed_kmh"].copy() for _ in range(50)]
+    np.testing.assert_array_equal(after, again)

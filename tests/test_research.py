@@ -93,3 +93,23 @@ def test_the_ablation_summary_is_over_the_seeds_of_each_cell(tmp_path):
     assert row["seeds"] == 3 and row["collision"]["mean"] == pytest.approx(4.0)
     assert row["decisions_per_episode"]["mean"] == pytest.approx(80.0)  # steps / the arm's decision interval
     assert "| interval8 | primitive | 0 | 3 |" in ablation.markdown(summary, 9, 5)
+
+
+def test_returns_are_discounted_per_decision_as_training_discounts_them(tmp_path):
+    from advdrive.agents import DQNConfig, GreedyAgent, train
+    from advdrive.research.q_returns import discounted_returns, episodes_of, q_against_returns
+
+    assert discounted_returns([1.0, 0.0, 2.0], 0.5) == [1.5, 1.0, 2.0]
+    interval = 4
+    train(DQNConfig(agent="primitive", decision_interval=interval, episodes=4, num_envs=2, buffer_size=1000,
+                    learning_starts=50, scenario=ScenarioConfig(max_steps=200)), tmp_path, progress=False)
+    agent = GreedyAgent.from_checkpoint(tmp_path)
+    finished = episodes_of(agent, 6, seed=0, num_envs=3)
+    assert len(finished) == 6
+    for outcome, decisions in finished:
+        rewards = [r for _, _, r, _ in decisions]
+        if outcome == "timeout":  # 200 simulator steps: 50 decisions, each the sum of 4 steps' rewards
+            assert len(decisions) == 200 // interval
+            assert rewards[0] == pytest.approx(interval * -0.001)
+    result = q_against_returns(agent, 6, seed=0, num_envs=3)
+    assert result["gamma_per_decision"] == agent.cfg.gamma and result["decision_interval"] == interval

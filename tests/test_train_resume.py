@@ -37,15 +37,12 @@ def _kill_part_way(script: str, watch: list) -> None:
     proc.wait()
 
 
-def _assert_same_run(a, b, exact=True):
+def _assert_same_run(a, b):
     assert read_log(a) == read_log(b)
     wa, wb = _weights(a), _weights(b)
     assert wa.keys() == wb.keys()
     for k in wa:
-        if exact:
-            assert torch.equal(wa[k], wb[k]), k
-        else:  # one learner alone against the same learner in a stack: rounding of baddbmm only
-            torch.testing.assert_close(wa[k], wb[k], atol=1e-6, rtol=0)
+        assert torch.equal(wa[k], wb[k]), k
 
 
 @pytest.mark.parametrize(("agent", "options"), [("primitive", {}), ("ours-p1", {}),
@@ -96,7 +93,7 @@ def test_learners_checkpointed_at_different_steps_resume_apart_and_end_the_same(
     assert 0 < len(read_log(mixed[1])) < SMALL["episodes"]
     train_seeds(_group("primitive"), mixed, progress=False)  # seed 1 resumes; seeds 0 and 2 start fresh
     for a, b in zip(straight, mixed, strict=True):
-        _assert_same_run(a, b, exact=False)
+        _assert_same_run(a, b)  # bit for bit: a learner's numbers do not depend on its stack
 
 
 def test_rerunning_a_finished_run_changes_nothing(tmp_path):

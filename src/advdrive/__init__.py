@@ -6,13 +6,10 @@ Importing the package registers the Gymnasium id ``advdrive/AdversaryLaneChange-
 import gymnasium as gym
 
 from .config import ScenarioConfig
+from .env import ENV_ID, FLAT_ENV_ID
 from .sim import PlacedVehicle, Scene
 
 __version__ = "0.1.0"
-ENV_ID = "advdrive/AdversaryLaneChange-v0"
-# The same task with the grid flattened to (500,): the paper's DQN input, and the shape that
-# Stable-Baselines3's MLP policies (and its env checker) expect.
-FLAT_ENV_ID = "advdrive/AdversaryLaneChangeFlat-v0"
 
 for _id, _kwargs in ((ENV_ID, {}), (FLAT_ENV_ID, {"observation": "flat"})):
     if _id not in gym.registry:

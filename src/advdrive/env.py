@@ -13,6 +13,10 @@ from .sim import OUTCOME_NAMES, Scene, TrafficBatch
 from .sim.layout import IS_TERMINAL, N_ACTIONS, TIMEOUT, vehicle_columns
 from .sim.rng import draw_stream_seed
 
+ENV_ID = "advdrive/AdversaryLaneChange-v0"
+# The same task with the grid flattened to (500,): the paper's DQN input, and the shape that
+# Stable-Baselines3's MLP policies (and its env checker) expect.
+FLAT_ENV_ID = "advdrive/AdversaryLaneChangeFlat-v0"
 RENDER_MODES = ("human", "rgb_array")
 RESET_OPTIONS = ("scene",)
 OBSERVATIONS = ("grid", "flat")  # flat: the grid as a (500,) vector, the DQN's input and SB3's preferred shape

@@ -15,8 +15,9 @@ import gymnasium as gym
 import numpy as np
 from tqdm.auto import tqdm
 
-from . import ENV_ID
 from .config import ScenarioConfig
+from .decisions import step_watching
+from .env import ENV_ID
 from .episodes import EpisodeBook
 from .stats import OUTCOMES, Rate
 
@@ -66,8 +67,10 @@ def run_episodes(
 ) -> EvaluationResult:
     """Run ``episodes`` test episodes of ``policy`` and summarise them.
 
-    A policy with ``action_names`` and ``last_chosen`` (an agent with options, see
-    :class:`advdrive.agents.GreedyAgent`) also gets the share of each chosen action."""
+    A policy with ``wrap_env`` (a trained agent, :class:`advdrive.agents.GreedyAgent`) acts in the
+    env it makes of the batched env: its options and decision interval, as in training. Lengths and
+    speeds count simulator steps. A policy with ``action_names`` and ``last_chosen`` also gets the
+    share of simulator steps each action was chosen for."""
     if episodes < 1:
         raise ValueError(f"episodes must be >= 1, got {episodes}")
     config = config or ScenarioConfig()
@@ -76,6 +79,8 @@ def run_episodes(
     quota[: episodes % num_envs] += 1
     env = gym.make_vec(ENV_ID, num_envs=num_envs, vectorization_mode="vector_entry_point",
                        config=config, vehicle_list=True)
+    if hasattr(policy, "wrap_env"):
+        env = policy.wrap_env(env)
     rng = np.random.default_rng(seed)
     obs, infos = env.reset(seed=seed)
     done_count = np.zeros(num_envs, dtype=np.int64)
@@ -84,21 +89,27 @@ def run_episodes(
     names = getattr(policy, "action_names", None)
     chosen = np.zeros(len(names), dtype=np.int64) if names else None
     bar = tqdm(total=episodes, desc=f"{policy_name}", unit="ep", disable=not progress)
-    while (done_count < quota).any():
-        obs, rewards, terminated, truncated, infos = env.step(policy(obs, infos, rng))
-        live = book.add(rewards, infos["speed_kmh"])
-        if chosen is not None:  # autoreset steps ignore the action: not a decision
-            chosen += np.bincount(policy.last_chosen[live & (done_count < quota)], minlength=len(chosen))
-        ended = (terminated | truncated) & (done_count < quota)
+
+    def count(_obs, rewards, terminated, truncated, step_infos, counted):
+        """One simulator step: its share of each counted row's episode, and the episodes it ended."""
+        nonlocal chosen
+        book.add(rewards, step_infos["speed_kmh"], counted=counted)
+        if chosen is not None:
+            chosen += np.bincount(policy.last_chosen[counted & (done_count < quota)], minlength=len(chosen))
+        finished = (terminated | truncated) & counted
+        ended = finished & (done_count < quota)
         for i in np.nonzero(ended)[0]:
             episode = book.episode(i)
             record["env"].append(int(i))
-            record["outcome"].append(str(infos["outcome"][i]))
+            record["outcome"].append(str(step_infos["outcome"][i]))
             for key in ("length", "mean_speed_kmh", "return"):
                 record[key].append(episode[key])
             bar.update(1)
-        done_count += ended
-        book.end_step(terminated | truncated)
+        done_count[:] += ended
+        book.end_step(finished)
+
+    while (done_count < quota).any():
+        obs, _, _, _, infos = step_watching(env, policy(obs, infos, rng), count)
         if bar.n:
             collided = record["outcome"].count("collision") / bar.n
             bar.set_postfix(collision=f"{collided:.1%}", refresh=False)

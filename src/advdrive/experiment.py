@@ -13,9 +13,11 @@ from typing import Any
 import numpy as np
 
 from . import seeds
+from .agents import AGENTS
 from .evaluation import EvaluationResult
 from .files import save_figure_atomic
-from .policies import METHOD_ORDER
+from .planners import PLANNERS
+from .policies import methods
 from .stats import pooled
 
 # Table 1 of the paper: collision %, success %, average speed (km/h)
@@ -23,7 +25,7 @@ PAPER_TABLE1: dict[str, tuple[float, float, float]] = {
     "ours-p1": (2.1, 85.0, 54.7), "ours-p3": (2.4, 81.3, 51.5), "primitive": (6.0, 70.1, 57.6),
     "human": (16.0, 79.2, 48.0), "p1": (14.2, 69.4, 55.2), "p2": (11.6, 69.6, 54.1), "p3": (9.9, 71.7, 58.0),
 }
-PLANNER_METHODS = ("p1", "p2", "p3")
+PLANNER_METHODS = tuple(sorted(PLANNERS))
 
 
 @dataclass(frozen=True)
@@ -57,11 +59,11 @@ def human_row(path: str | Path | None) -> dict[str, Any] | None:
 
 
 def table1(evals: dict[str, list[EvaluationResult]], human: dict[str, Any] | None, budget: Budget) -> dict[str, Any]:
-    rows = {m: pooled([r.to_dict() for r in evals[m]]) for m in METHOD_ORDER if m in evals}
+    rows = {m: pooled([r.to_dict() for r in evals[m]]) for m in methods() if m in evals}
     if human is not None:
         rows["human"] = human
     return {"budget": budget.name, "train_episodes": budget.train_episodes, "test_episodes": budget.test_episodes,
-            "test_seed": seeds.TEST.base, "methods": {m: rows[m] for m in METHOD_ORDER if m in rows},
+            "test_seed": seeds.TEST.base, "methods": {m: rows[m] for m in methods() if m in rows},
             "paper": {m: dict(zip(("collision", "success", "speed"), v, strict=True)) for m, v in PAPER_TABLE1.items()}}
 
 
@@ -76,8 +78,8 @@ def table1_markdown(table: dict[str, Any]) -> str:
              "| method | collision % | success % | avg. speed km/h | safety breaking % | timeout % "
              "| test episodes | chosen actions |",
              "|---|---|---|---|---|---|---:|---|"]
-    for method in METHOD_ORDER:
-        paper = table["paper"][method]
+    for method in methods():
+        paper = table["paper"].get(method, {"collision": "—", "success": "—", "speed": "—"})  # not in the paper
         row = table["methods"].get(method)
         if row is None:
             lines.append(f"| {method} | — ({paper['collision']}) | — ({paper['success']}) | — ({paper['speed']}) "
@@ -109,7 +111,7 @@ def table1_csv(table: dict[str, Any]) -> str:
         for metric in ("collision", "success", "speed", "safety", "timeout"):
             x = row[metric]
             w.writerow([method, metric, f"{x['rate']:.4f}", f"{x['low']:.4f}", f"{x['high']:.4f}",
-                        table["paper"][method].get(metric, ""), row["episodes"]])
+                        table["paper"].get(method, {}).get(metric, ""), row["episodes"]])
     return buf.getvalue()
 
 
@@ -122,7 +124,9 @@ def figure2(curves: list[dict[str, Any]], path: Path, budget: Budget) -> None:
 
     fig, axes = plt.subplots(1, 2, figsize=(11, 4), constrained_layout=True)
     styles = {"ours-p1": ("tab:blue", "-"), "primitive": ("tab:red", "-"), "ours-p3": ("tab:green", ":")}
-    for agent in ("ours-p1", "primitive", "ours-p3"):
+    others = [a for a in AGENTS if a not in styles]  # agents added since: the next colours of the cycle
+    styles.update({a: (f"C{4 + i}", "--") for i, a in enumerate(others)})
+    for agent in ("ours-p1", "primitive", "ours-p3", *others):
         mine = [c for c in curves if c["agent"] == agent]
         if not mine:
             continue

@@ -75,8 +75,12 @@ class SingleStepOptions(gym.Wrapper, gym.utils.RecordConstructorArgs):
 
 
 class VectorSingleStepOptions(VectorWrapper):
-    """The batched form: actions (N,) in [0, 4 + K); each planner is asked once per step for the
-    envs that chose it. ``infos`` gain ``chosen_action`` and ``executed_action`` arrays."""
+    """The batched form: actions (N,) in [0, 4 + K); each planner is asked once per step, for the
+    envs that chose it and no others (so an env's suggestion never depends on what other envs chose).
+    ``infos`` gain ``chosen_action`` and ``executed_action`` arrays. The planners plan from the last
+    outputs this wrapper returned, the arrays themselves: a wrapper above that puts rows back in
+    place (:class:`advdrive.decisions.VectorDecisionInterval`) changes what they plan from.
+    ``get_state`` / ``set_state`` include what the planners remember of each env."""
 
     def __init__(self, env: VectorEnv, planners: Sequence[Planner]):
         super().__init__(env)
@@ -100,22 +104,28 @@ class VectorSingleStepOptions(VectorWrapper):
                              f"got {chosen!r}")
         executed = chosen.astype(np.int64)
         for k, planner in enumerate(self.planners):
-            asked = chosen == N_ACTIONS + k
-            if asked.any():
-                executed = np.where(asked, planner.batch(self._obs, self._infos), executed)
+            asked = np.flatnonzero(chosen == N_ACTIONS + k)
+            if asked.size:
+                executed[asked] = planner.batch(self._obs, self._infos, asked)
         obs, rewards, terminated, truncated, infos = self.env.step(executed)
         infos = dict(infos, chosen_action=chosen.copy(), _chosen_action=np.ones(self.num_envs, bool),
                      executed_action=executed, _executed_action=np.ones(self.num_envs, bool))
         self._obs, self._infos = obs, infos
         return obs, rewards, terminated, truncated, infos
 
-    def remember(self, obs: np.ndarray, infos: dict) -> None:
-        """What the agent saw last, for the planners' next suggestion (a wrapper outside that changed it)."""
-        self._obs, self._infos = obs, infos
+    def get_state(self) -> dict[str, np.ndarray]:
+        """The env's state and, per env, what each planner remembers (``planner.<name>.*``)."""
+        state = self.env.get_state()
+        for planner in self.planners:
+            state.update({f"planner.{planner.name}.{k}": v for k, v in planner.get_state(self.num_envs).items()})
+        return state
 
     def set_state(self, state: dict[str, np.ndarray]):
-        """The env's ``set_state``, remembering the restored state for the planners."""
-        self._obs, self._infos = self.env.set_state(state)
+        """Restore :meth:`get_state`; the restored outputs are what the planners plan from next."""
+        for planner in self.planners:
+            prefix = f"planner.{planner.name}."
+            planner.set_state({k[len(prefix):]: v for k, v in state.items() if k.startswith(prefix)})
+        self._obs, self._infos = self.env.set_state({k: v for k, v in state.items() if not k.startswith("planner.")})
         return self._obs, self._infos
 
     def __getattr__(self, name: str) -> Any:  # reach the env's sim / config like Wrapper does

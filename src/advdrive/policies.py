@@ -17,7 +17,7 @@ from .evaluation import Policy
 from .planners import PLANNERS, make_planner
 from .sim.layout import ACCELERATE, NO_ACTION, SWITCH_RIGHT
 
-# Table 1's rows, in the paper's order
+# Table 1's rows, in the paper's order (methods added since come after them: methods())
 METHOD_ORDER = ("ours-p1", "ours-p3", "primitive", "human", "p1", "p2", "p3")
 
 
@@ -60,6 +60,12 @@ def agent_names() -> list[str]:
 
 def planner_names() -> list[str]:
     return sorted(PLANNERS)
+
+
+def methods() -> list[str]:
+    """Every method a table or sweep can hold: the paper's, in its order, then any agent or planner added since."""
+    known = [*AGENTS, "human", *sorted(PLANNERS)]
+    return [m for m in METHOD_ORDER if m in known] + [m for m in known if m not in METHOD_ORDER]
 
 
 def names() -> list[str]:

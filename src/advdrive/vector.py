@@ -18,6 +18,7 @@ from gymnasium.vector.utils import batch_space
 from .config import ScenarioConfig
 from .env import RENDER_MODES, _scene_option, observation_space
 from .sim import OUTCOME_NAMES, TrafficBatch
+from .sim.batch import SimState
 from .sim.layout import (
     N_ACTIONS,
     OUT_LANE,
@@ -106,16 +107,32 @@ class AdversaryLaneChangeVectorEnv(VectorEnv):
         return obs, res.reward, res.terminated, res.truncated, self._infos(res)
 
     def get_state(self) -> dict[str, np.ndarray]:
-        """A copy of every env's simulator state, RNG streams included (for exact resume)."""
-        return self.sim.state_arrays()
+        """A copy of every env's simulator state as named arrays (``sim.*``), RNG streams included
+        (for exact resume; wrappers that remember something per env add their own names)."""
+        return self.sim.get_state().to_arrays()
 
     def set_state(self, state: dict[str, np.ndarray]):
         """Restore a :meth:`get_state` snapshot; returns that moment's observations and infos
         (rewards and outcomes as at a reset). The envs then continue exactly as they would have."""
-        self.sim.load_state_arrays(state)
+        self.sim.set_state(SimState.from_arrays(state))
         self._stream_seeded = True
         res = self.sim.observe()
         return res.obs.reshape(self.observation_space.shape), self._infos(res)
+
+    @property
+    def autoresetting(self) -> np.ndarray:
+        """(num_envs,) bool: the envs whose next step is their autoreset (NEXT_STEP mode: reward 0,
+        the action ignored, a new episode starts)."""
+        return self.sim.pending_reset
+
+    def get_rows(self, rows: np.ndarray) -> SimState:
+        """A copy of the simulator state of the envs ``rows``, to put back with :meth:`set_rows`."""
+        return self.sim.get_rows(rows)
+
+    def set_rows(self, rows: np.ndarray, state: SimState) -> None:
+        """Return the envs ``rows`` to a :meth:`get_rows` copy; they continue from there exactly (the
+        caller keeps the outputs it got at that moment)."""
+        self.sim.set_rows(rows, state)
 
     def render(self):
         if self.render_mode is None:

@@ -143,8 +143,8 @@ class TopDownViewer:
     def draw(self, sim: TrafficBatch, env_index: int, last_action: int | None = None,
              extra_lines: Sequence[str] = (), banner: str | None = None) -> np.ndarray | None:
         """Draw env ``env_index`` of a batch (see :meth:`draw_state`)."""
-        if not 0 <= env_index < sim.n_envs:
-            raise IndexError(f"env_index must be in [0, {sim.n_envs - 1}], got {env_index}")
+        if not 0 <= env_index < sim.num_envs:
+            raise IndexError(f"env_index must be in [0, {sim.num_envs - 1}], got {env_index}")
         return self.draw_state(sim.vehicles[env_index], sim.counters[env_index], last_action, extra_lines, banner)
 
     def draw_state(self, vehicles: np.ndarray, counters: np.ndarray, last_action: int | None = None,

@@ -1,6 +1,6 @@
 """How an agent acts: the env it acts in (the batched env, its planners as single-step options, its
-decision interval) and its greedy policy, for evaluation, recordings, explanations and human-vs-agent
-comparisons.
+decision interval; the same wrappers in training and in every greedy run) and its greedy policy, for
+evaluation, recordings, explanations and human-vs-agent comparisons.
 """
 
 from __future__ import annotations
@@ -12,20 +12,26 @@ import numpy as np
 import torch
 from torch import nn
 
-from .. import ENV_ID
 from ..decisions import VectorDecisionInterval
+from ..env import ENV_ID
 from ..options import VectorSingleStepOptions
 from ..planners import make_planner
-from ..sim.layout import ACTION_NAMES, N_ACTIONS
+from ..sim.layout import ACTION_NAMES
 from . import checkpoint as files
 from .config import DQNConfig
 from .networks import network_shapes, q_network
 
 
 def make_env(cfg: DQNConfig, num_envs: int | None = None):
-    """The batched env the agent acts in: options wrap it when the agent has planners."""
+    """The batched env the agent trains in (one core per process): see :func:`wrap_env`."""
     env = gym.make_vec(ENV_ID, num_envs=num_envs or cfg.num_envs, vectorization_mode="vector_entry_point",
-                       config=cfg.scenario, vehicle_list=bool(cfg.planners), parallel=False)  # one core per process
+                       config=cfg.scenario, vehicle_list=bool(cfg.planners), parallel=False)
+    return wrap_env(env, cfg)
+
+
+def wrap_env(env, cfg: DQNConfig):
+    """The agent's view of a batched env: its planners as single-step options (actions 4, 5, ...) and
+    its decision interval. Training and every greedy run (tests, videos, explanations) act through it."""
     if cfg.planners:
         env = VectorSingleStepOptions(env, [make_planner(name, cfg.scenario) for name in cfg.planners])
     if cfg.decision_interval > 1:
@@ -57,12 +63,13 @@ def load_model(checkpoint: str | Path) -> tuple[nn.Sequential, DQNConfig]:
 
 
 class GreedyAgent:
-    """``agent(obs, infos, rng) -> primitive actions``; ``last_chosen`` holds the agent's own
-    choices (option indices included) and ``last_q`` the Q-values behind them."""
+    """The greedy policy of a trained agent: ``agent(obs, infos, rng)`` -> the actions with the highest
+    Q-value (option indices included), for the env :meth:`wrap_env` makes of a batched env, which
+    resolves options and holds decisions exactly as in training. ``last_chosen`` holds the last
+    choices and ``last_q`` the Q-values behind them."""
 
     def __init__(self, q_net: torch.nn.Module, cfg: DQNConfig):
         self.q_net, self.cfg = q_net, cfg
-        self.planners = [make_planner(name, cfg.scenario) for name in cfg.planners]
         self.action_names = list(ACTION_NAMES) + list(cfg.planners)
         self.last_chosen = np.zeros(0, dtype=np.int64)
         self.last_q = np.zeros((0, cfg.n_actions), dtype=np.float32)
@@ -74,6 +81,9 @@ class GreedyAgent:
             raise ValueError(f"{checkpoint} holds a {cfg.agent!r} agent, not {expect_agent!r}")
         return cls(net, cfg)
 
+    def wrap_env(self, env):
+        return wrap_env(env, self.cfg)
+
     def q_values(self, obs: np.ndarray) -> np.ndarray:
         flat = np.ascontiguousarray(obs, dtype=np.float32).reshape(len(obs), -1)
         with torch.inference_mode():
@@ -81,14 +91,5 @@ class GreedyAgent:
 
     def __call__(self, obs: np.ndarray, infos: dict, rng: np.random.Generator | None = None) -> np.ndarray:
         self.last_q = self.q_values(obs)
-        chosen = self.last_q.argmax(axis=1).astype(np.int64)
-        interval = self.cfg.decision_interval
-        if interval > 1 and len(self.last_chosen) == len(chosen):  # decide at episode steps 0, k, 2k, ...
-            chosen = np.where(np.asarray(infos["step"]) % interval == 0, chosen, self.last_chosen)
-        executed = chosen.copy()
-        for k, planner in enumerate(self.planners):
-            asked = chosen == N_ACTIONS + k
-            if asked.any():
-                executed = np.where(asked, planner.batch(obs, infos), executed)
-        self.last_chosen = chosen
-        return executed
+        self.last_chosen = self.last_q.argmax(axis=1).astype(np.int64)
+        return self.last_chosen

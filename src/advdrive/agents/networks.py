@@ -71,7 +71,8 @@ class StackedParameter:
 
     def grad_norms(self) -> torch.Tensor:
         """(K,) the 2-norm of each learner's gradient."""
-        return torch.cat([torch.linalg.vector_norm(leaf.grad.flatten(1), dim=1) for leaf in self.leaves])
+        norms = [torch.linalg.vector_norm(leaf.grad.flatten(1), dim=1) for leaf in self.leaves]
+        return torch.cat(norms) if self.split else norms[0]
 
     def scale_grads(self, scale: torch.Tensor) -> None:
         """Multiply learner k's gradient by ``scale[k]``."""

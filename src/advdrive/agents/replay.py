@@ -67,14 +67,14 @@ class ReplayBuffer:
 
     def draw_uniform(self, batch_size: int, rng: np.random.Generator) -> tuple[np.ndarray, np.ndarray]:
         """(rows, envs) of ``batch_size`` stored transitions, uniform (invalid draws are redrawn)."""
-        n_envs = self.obs.shape[1]
+        num_envs = self.obs.shape[1]
         rows = np.empty(batch_size, dtype=np.int64)
         envs = np.empty(batch_size, dtype=np.int64)
         todo = np.arange(batch_size)
         oldest = (self.pos + 1) % self.rows if self.filled == self.rows else 0
         while todo.size:
             r = (oldest + rng.integers(0, self.filled - 1, size=todo.size)) % self.rows
-            e = rng.integers(0, n_envs, size=todo.size)
+            e = rng.integers(0, num_envs, size=todo.size)
             rows[todo], envs[todo] = r, e
             todo = todo[~self.valid[r, e]]
         return rows, envs
@@ -84,7 +84,7 @@ class ReplayBuffer:
         """(rows, envs, importance weights) of ``batch_size`` transitions drawn in proportion to their
         priorities, one from each of ``batch_size`` equal slices of the total (Schaul et al.'s
         stratified draw); weights (N P(i)) ** -beta, scaled so the largest is 1."""
-        tree, n_envs = self.priorities, self.obs.shape[1]
+        tree, num_envs = self.priorities, self.obs.shape[1]
         total = tree.total
         index = tree.find((np.arange(batch_size) + rng.random(batch_size)) * (total / batch_size))
         bad = np.nonzero(tree.values(index) <= 0.0)[0]  # rounding at a slice's edge can land on an empty leaf
@@ -92,7 +92,7 @@ class ReplayBuffer:
             index[bad] = tree.find(rng.random(bad.size) * total)
             bad = bad[tree.values(index[bad]) <= 0.0]
         weights = (len(self) * tree.values(index) / total) ** -beta
-        return index // n_envs, index % n_envs, (weights / weights.max()).astype(np.float32)
+        return index // num_envs, index % num_envs, (weights / weights.max()).astype(np.float32)
 
     def update_priorities(self, rows: np.ndarray, envs: np.ndarray, td_abs: np.ndarray, alpha: float) -> None:
         priority = (np.asarray(td_abs, dtype=np.float64) + 1e-6) ** alpha
@@ -141,7 +141,7 @@ class ReplayBuffer:
             batch.update(rows=rows, envs=envs, weights=weights)
         return batch
 
-    def state_arrays(self) -> dict[str, np.ndarray]:
+    def get_state(self) -> dict[str, np.ndarray]:
         n = self.filled
         arrays = {"replay.obs": self.obs[:n], "replay.actions": self.actions[:n], "replay.rewards": self.rewards[:n],
                   "replay.dones": self.dones[:n], "replay.valid": self.valid[:n],
@@ -151,7 +151,7 @@ class ReplayBuffer:
             arrays["replay.max_priority"] = np.array([self.priorities.max_priority])
         return arrays
 
-    def load_state_arrays(self, arrays: dict[str, np.ndarray]) -> None:
+    def set_state(self, arrays: dict[str, np.ndarray]) -> None:
         self.pos, self.filled = (int(v) for v in arrays["replay.cursor"])
         n = self.filled
         for name in ("obs", "actions", "rewards", "dones", "valid"):

@@ -1,8 +1,8 @@
 """A learner's whole state as named arrays, so a killed run resumes exactly: its slice of the
-stacked networks and Adam moments, its replay buffer, its envs' simulator state and running
-episodes, its counters, its random generator and its episode log.
+stacked networks and Adam moments, its replay buffer, its envs' state (the simulator's and what its
+planners remember) and running episodes, its counters, its random generator and its episode log.
 
-:func:`learner_arrays` and :func:`restore_learner` are each other's inverse for learner ``k`` of a
+:func:`get_learner_state` and :func:`set_learner_state` are each other's inverse for learner ``k`` of a
 :class:`advdrive.agents.trainer.Trainer`; the files they go into are :mod:`.checkpoint`'s. Also
 here: taking some learners out of a stack (:func:`keep_learners`), which moves the same state.
 """
@@ -20,24 +20,24 @@ from . import checkpoint
 # ``trainer`` below is a Trainer (agents/trainer.py, which imports this module).
 Trainer = Any
 
-# checkpoint names of the episode book's arrays
-BOOK_ARRAYS = {"starting": "starting", "ep_return": "ret", "ep_speed": "speed", "ep_length": "length",
-               "ep_planner": "planner"}
+# checkpoint names (episode.<name>) of the episode book's arrays
+BOOK_ARRAYS = {"starting": "autoresetting", "ep_return": "ep_return", "ep_speed": "ep_speed",
+               "ep_length": "ep_length", "ep_planner": "ep_planner"}
 LOG_DTYPES = {"episode": np.int64, "env": np.int64, "return": np.float64, "length": np.int64,
               "mean_speed_kmh": np.float64, "planner_fraction": np.float64, "epsilon": np.float64,
               "env_steps": np.int64}
 ADAM_SLOTS = ("exp_avg", "exp_avg_sq", "step")
 
 
-def learner_arrays(trainer: Trainer, k: int) -> dict[str, np.ndarray]:
+def get_learner_state(trainer: Trainer, k: int) -> dict[str, np.ndarray]:
     """Everything learner k's future depends on, as named arrays (with its model tensors).
     A finished learner has no future: its replay buffer (GBs) is left out of its last checkpoint."""
     learner = trainer.learners[k]
     arrays = {f"target.{name}": v.numpy() for name, v in trainer.target.state_dict(k).items()}
     arrays.update(adam_arrays(trainer.optimizer, trainer.online, k))
     if not learner.finished:
-        arrays.update(learner.replay.state_arrays())
-    arrays.update({name: trainer.rows_of(v, k) for name, v in trainer.env.unwrapped.get_state().items()})
+        arrays.update(learner.replay.get_state())
+    arrays.update({name: trainer.rows_of(v, k) for name, v in trainer.env.get_state().items()})  # sim, planners
     for name, field_name in BOOK_ARRAYS.items():
         arrays[f"episode.{name}"] = trainer.rows_of(getattr(trainer.book, field_name), k)
     arrays["counters"] = np.array([trainer.vector_steps, trainer.updates, learner.env_steps], dtype=np.int64)
@@ -47,8 +47,8 @@ def learner_arrays(trainer: Trainer, k: int) -> dict[str, np.ndarray]:
     return arrays
 
 
-def restore_learner(trainer: Trainer, k: int, model: dict[str, torch.Tensor], arrays: dict[str, np.ndarray]) -> None:
-    """Restore learner k from its model tensors and :func:`learner_arrays`. Learners of one stack are
+def set_learner_state(trainer: Trainer, k: int, model: dict[str, torch.Tensor], arrays: dict[str, np.ndarray]) -> None:
+    """Restore learner k from its model tensors and :func:`get_learner_state`. Learners of one stack are
     at one vector step: the first one loaded sets it, the others must match."""
     learner, step = trainer.learners[k], tuple(int(v) for v in arrays["counters"][:2])
     if k == 0:
@@ -61,14 +61,15 @@ def restore_learner(trainer: Trainer, k: int, model: dict[str, torch.Tensor], ar
     trainer.target.load_state_dict(k, {name[len("target."):]: torch.from_numpy(v)
                                        for name, v in arrays.items() if name.startswith("target.")})
     load_adam_arrays(trainer.optimizer, trainer.online, k, arrays)
-    learner.replay.load_state_arrays(arrays)
+    learner.replay.set_state(arrays)
     learner.env_steps = int(arrays["counters"][2])
     learner.rng.bit_generator.state = generator_state(arrays["rng"])
     learner.log = log_rows(arrays)
-    sim_state = trainer.env.unwrapped.get_state()
-    for name, value in sim_state.items():
-        trainer.rows_of(value, k)[...] = arrays[name]
-    trainer.obs, trainer.infos = trainer.env.set_state(sim_state)
+    env_state = trainer.env.get_state()
+    for name, value in env_state.items():
+        if name in arrays:  # a checkpoint from before planners kept state starts them fresh
+            trainer.rows_of(value, k)[...] = arrays[name]
+    trainer.obs, trainer.infos = trainer.env.set_state(env_state)
     for name, field_name in BOOK_ARRAYS.items():
         trainer.rows_of(getattr(trainer.book, field_name), k)[...] = arrays[f"episode.{name}"]
 
@@ -76,8 +77,8 @@ def restore_learner(trainer: Trainer, k: int, model: dict[str, torch.Tensor], ar
 def keep_learners(trainer: Trainer, keep: list[int]) -> None:
     """Go on with the learners ``keep`` only: their network slices, Adam moments, envs and episodes."""
     n = trainer.cfg.num_envs
-    sim_state = trainer.env.unwrapped.get_state()
-    kept_state = {name: np.concatenate([trainer.rows_of(v, k) for k in keep]) for name, v in sim_state.items()}
+    env_state = trainer.env.get_state()
+    kept_state = {name: np.concatenate([trainer.rows_of(v, k) for k in keep]) for name, v in env_state.items()}
     old_rows = np.concatenate([np.arange(k * n, (k + 1) * n) for k in keep])
     moments = [adam_arrays(trainer.optimizer, trainer.online, k) for k in keep]
     trainer.learners = [trainer.learners[k] for k in keep]
@@ -97,7 +98,7 @@ def save_learners(trainer: Trainer, ks: list[int]) -> None:
     for k in ks:
         learner = trainer.learners[k]
         written.append(checkpoint.write_checkpoint(learner.run_dir, trainer.online.state_dict(k),
-                                                   learner_arrays(trainer, k), learner.cfg.to_dict()))
+                                                   get_learner_state(trainer, k), learner.cfg.to_dict()))
     checkpoint.commit_checkpoints(written)
 
 

@@ -81,7 +81,7 @@ def train_seeds(cfgs: Sequence[DQNConfig], run_dirs: Sequence[str | Path], *, pr
         if resumed:
             for i, k in enumerate(members):
                 model, arrays, _ = checkpoint.read_state(state_dirs[k])
-                resume.restore_learner(trainer, i, model, arrays)
+                resume.set_learner_state(trainer, i, model, arrays)
                 del model, arrays
         for k, log in zip(members, trainer.run(), strict=True):
             logs[k] = log

@@ -55,7 +55,7 @@ class Trainer:
     makes ``num_envs / train_frequency`` updates per vector step, and its target network copies its
     online network every ``target_update_steps`` env steps. So all learners update together, and a
     learner's run does not depend on which others share its process. A learner that has its
-    episodes is checkpointed and leaves the stack. :func:`advdrive.agents.resume.restore_learner`
+    episodes is checkpointed and leaves the stack. :func:`advdrive.agents.resume.set_learner_state`
     resumes learners (all at the same vector step); :func:`advdrive.agents.runs.train_seeds` groups
     runs so.
     """
@@ -138,12 +138,12 @@ class Trainer:
         actions = self.act(self.obs)
         obs, rewards, terminated, truncated, infos = self.env.step(actions)
         dones = terminated | truncated
-        live = self.book.add(rewards, infos["speed_kmh"], actions >= N_ACTIONS)  # False: an autoreset step
+        counted = self.book.add(rewards, infos["speed_kmh"], actions >= N_ACTIONS)  # False: an autoreset step
         flat = obs.reshape(len(actions), -1)
         for k, learner in enumerate(self.learners):
-            learner.replay.add(*(self.rows_of(a, k) for a in (actions, rewards, dones, live, flat)))
-            learner.env_steps += int(self.rows_of(live, k).sum())
-        ended = self._log_episodes(dones, live, infos)
+            learner.replay.add(*(self.rows_of(a, k) for a in (actions, rewards, dones, counted, flat)))
+            learner.env_steps += int(self.rows_of(counted, k).sum())
+        ended = self._log_episodes(dones, counted, infos)
         self.book.end_step(dones)
         self.obs, self.infos = obs, infos
         self.vector_steps += 1
@@ -189,10 +189,10 @@ class Trainer:
         if cfg.target_polyak > 0.0:
             self.target.blend_from(self.online, cfg.target_polyak)
 
-    def _log_episodes(self, dones, live, infos) -> list[dict[str, Any]]:
+    def _log_episodes(self, dones, counted, infos) -> list[dict[str, Any]]:
         """A log row for each episode that ended (per learner in env order, up to its budget)."""
         rows, n = [], self.cfg.num_envs
-        for row_index in np.nonzero(dones & live)[0]:
+        for row_index in np.nonzero(dones & counted)[0]:
             k, i = int(row_index // n), int(row_index % n)
             learner = self.learners[k]
             if learner.finished:

@@ -20,8 +20,8 @@ from typing import Any
 import gymnasium as gym
 import pygame
 
-from .. import ENV_ID
 from ..config import ScenarioConfig
+from ..env import ENV_ID
 from .devices import InputDevice, resolve_action
 from .records import (
     DEFAULT_RECORDS,

@@ -16,9 +16,9 @@ from dataclasses import dataclass, field
 import gymnasium as gym
 import numpy as np
 
-from .. import ENV_ID
 from ..config import ScenarioConfig
-from ..episodes import EpisodeBook
+from ..decisions import step_watching
+from ..env import ENV_ID
 from ..sim import Scene, TrafficBatch
 from ..viewer import TopDownViewer
 
@@ -99,42 +99,71 @@ def run_traces(policy: Policy, config: ScenarioConfig, episodes: int, *, seed: i
 
     Env i is reset with seed ``seed + i`` and then runs its episodes back to back (NEXT_STEP
     autoreset), so a trace is named by (seed, episode). ``scene`` starts the first episode of every
-    env from a hand-built scene; later episodes are random. ``snapshots=False`` skips the copies of
-    the simulator state (nothing can be drawn, but long searches need less memory). The batch is
-    stepped serially by default: with a few envs and a policy in Python, numba's threads only
-    compete with the policy for the cores."""
+    env from a hand-built scene; later episodes are random. A trained agent acts in its own env
+    (``policy.wrap_env``: options, decision interval), and the trace holds every simulator step of
+    it, with the Q-values of each state. ``snapshots=False`` skips the copies of the simulator
+    state (nothing can be drawn, but long searches need less memory). The batch is stepped serially
+    by default: with a few envs and a policy in Python, numba's threads only compete with the policy
+    for the cores."""
     if episodes < 1:
         raise ValueError(f"episodes must be >= 1, got {episodes}")
     num_envs = max(1, min(num_envs, episodes))
     env = gym.make_vec(ENV_ID, num_envs=num_envs, vectorization_mode="vector_entry_point", config=config,
                        parallel=parallel)
-    sim: TrafficBatch = env.unwrapped.sim
+    if hasattr(policy, "wrap_env"):
+        env = policy.wrap_env(env)
     rng = np.random.default_rng(seed)
     try:
         obs, infos = env.reset(seed=seed, options={"scene": scene} if scene is not None else None)
-        finished = np.zeros(num_envs, dtype=np.int64)
-        builders = [_Builder(i, seed + i, 0) for i in range(num_envs)]
-        _add_states(builders, infos, sim, snapshots, range(num_envs))
-        yielded, book = 0, EpisodeBook(num_envs)
+        recorder = _Recorder(policy, env, seed, snapshots)
+        recorder.start(infos)
+        yielded = 0
         while yielded < episodes:
             actions = np.asarray(policy(obs, infos, rng), dtype=np.int64)
-            chosen = np.asarray(getattr(policy, "last_chosen", actions))
-            q = getattr(policy, "last_q", None)
-            for i in np.nonzero(~book.starting)[0]:  # an autoreset step ignores the action: not a decision
-                builders[i].add_decision(int(actions[i]), int(chosen[i]), None if q is None else q[i].copy())
-            obs, rewards, terminated, truncated, infos = env.step(actions)
-            book.add(rewards, infos["speed_kmh"])
-            for i in np.nonzero(book.starting)[0]:
-                builders[i] = _Builder(int(i), seed + int(i), int(finished[i]))
-            _add_states(builders, infos, sim, snapshots, range(num_envs))
-            book.end_step(terminated | truncated)
-            for i in np.nonzero(book.starting)[0]:
-                finished[i] += 1
-                if yielded < episodes:
-                    yielded += 1
-                    yield builders[i].finish(str(infos["outcome"][i]))
+            recorder.decide(obs, actions)
+            obs, _, _, _, infos = step_watching(env, actions, recorder.record)
+            while recorder.done and yielded < episodes:
+                yielded += 1
+                yield recorder.done.pop(0)
     finally:
         env.close()
+
+
+class _Recorder:
+    """Builds every env's trace from the simulator steps of each decision (a ``step_watching`` watch)."""
+
+    def __init__(self, policy: Policy, env, seed: int, snapshots: bool):
+        self.policy, self.base, self.seed, self.snapshots = policy, env.unwrapped, seed, snapshots
+        n = self.base.num_envs
+        self.builders = [_Builder(i, seed + i, 0) for i in range(n)]
+        self.finished = np.zeros(n, dtype=np.int64)
+        self.done: list[Trace] = []
+
+    def start(self, infos: dict) -> None:
+        _add_states(self.builders, infos, self.base.sim, self.snapshots, range(len(self.builders)))
+
+    def decide(self, obs: np.ndarray, actions: np.ndarray) -> None:
+        """A decision from ``obs``: the policy's own choice (an option index for agents) and Q-values."""
+        self.actions, self.before, self.first = actions, obs, True
+        self.chosen = np.asarray(getattr(self.policy, "last_chosen", actions))
+        self.q = getattr(self.policy, "last_q", None)
+        self.restarting = self.base.autoresetting.copy()  # their first step is the autoreset
+
+    def record(self, obs, rewards, terminated, truncated, infos, counted) -> None:
+        executed = np.asarray(infos.get("executed_action", self.actions))
+        q = self.q
+        if q is not None and not self.first:  # the Q-values of each state the decision passes through
+            q = self.policy.q_values(self.before)
+        for i in np.nonzero(counted)[0]:
+            self.builders[i].add_decision(int(executed[i]), int(self.chosen[i]), None if q is None else q[i].copy())
+        started = self.restarting if self.first else np.zeros_like(counted)
+        for i in np.nonzero(started)[0]:
+            self.builders[i] = _Builder(int(i), self.seed + int(i), int(self.finished[i]))
+        _add_states(self.builders, infos, self.base.sim, self.snapshots, np.nonzero(counted | started)[0])
+        for i in np.nonzero((terminated | truncated) & counted)[0]:
+            self.finished[i] += 1
+            self.done.append(self.builders[i].finish(str(infos["outcome"][i])))
+        self.before, self.first = obs.copy(), False
 
 
 def _add_states(builders: list[_Builder], infos: dict, sim: TrafficBatch, snapshots: bool, envs) -> None:

@@ -49,16 +49,21 @@ class TrafficView:
     switching: np.ndarray  # (N,) bool
     step: np.ndarray  # (N,) steps into the episode
     vehicles: dict[str, np.ndarray]  # (N, M) columns of the vehicle list
+    rows: np.ndarray  # (N,) which env of the batch each ego is (a planner keeps per-env state by it)
+    batch_size: int  # envs in the batch the infos came from
 
     @classmethod
-    def from_infos(cls, infos: dict, config: ScenarioConfig) -> TrafficView:
-        """From a vector env's infos, or a single env's info (which becomes a batch of one)."""
+    def from_infos(cls, infos: dict, config: ScenarioConfig, rows: np.ndarray | None = None) -> TrafficView:
+        """From a vector env's infos, or a single env's info (which becomes a batch of one); with
+        ``rows``, only those envs of the batch (the ones that asked)."""
         if "vehicles" not in infos:
             raise ValueError("planners read info['vehicles']: make the env with vehicle_list=True (the default)")
         single = np.ndim(infos["lane"]) == 0
+        batch_size = 1 if single else len(infos["lane"])
 
         def batch(x):
-            return np.asarray(x)[None] if single else np.asarray(x)
+            x = np.asarray(x)[None] if single else np.asarray(x)
+            return x if rows is None else x[rows]
 
         return cls(
             config=config,
@@ -68,6 +73,8 @@ class TrafficView:
             switching=batch(infos["switching"]).astype(bool),
             step=batch(infos["step"]).astype(np.int64),
             vehicles={k: batch(v) for k, v in infos["vehicles"].items()},
+            rows=np.arange(batch_size) if rows is None else np.asarray(rows, dtype=np.int64),
+            batch_size=batch_size,
         )
 
     @property
@@ -111,8 +118,12 @@ class Planner:
     """A classical planner: one primitive action per env from the traffic it sees.
 
     Subclasses implement ``decide(view) -> (N,) int array``. Call a planner on one env's
-    ``(obs, info)`` for an int, or use ``batch(obs, infos)`` on a vector env's outputs. A new
-    planner is a small subclass; anything with the same two calls works wherever ours do.
+    ``(obs, info)`` for an int, or use ``batch(obs, infos, rows)`` on a vector env's outputs: the
+    suggestions for the envs ``rows`` (default all). A planner that keeps state between steps (P1's
+    controller) keeps it per env and touches only the rows it is asked for, so an env's suggestion
+    never depends on which other envs asked; ``get_state`` / ``set_state`` carry that state
+    through checkpoints. A new planner is a small subclass; anything with the same calls works
+    wherever ours do.
     """
 
     name = "planner"
@@ -123,12 +134,19 @@ class Planner:
     def __call__(self, obs: np.ndarray, info: dict) -> int:
         return int(self.batch(np.asarray(obs)[None], info)[0])
 
-    def batch(self, obs: np.ndarray, infos: dict) -> np.ndarray:
-        view = TrafficView.from_infos(infos, self.config)
+    def batch(self, obs: np.ndarray, infos: dict, rows: np.ndarray | None = None) -> np.ndarray:
+        view = TrafficView.from_infos(infos, self.config, rows)
         return np.asarray(self.decide(view), dtype=np.int64)
 
     def decide(self, view: TrafficView) -> np.ndarray:
         raise NotImplementedError
+
+    def get_state(self, batch_size: int) -> dict[str, np.ndarray]:
+        """What the planner remembers of each of ``batch_size`` envs, as named arrays (none: stateless)."""
+        return {}
+
+    def set_state(self, state: dict[str, np.ndarray]) -> None:
+        """Restore :meth:`get_state`; names it does not know are ignored, names it lacks start fresh."""
 
     def __repr__(self) -> str:
         return f"{type(self).__name__}()"

@@ -12,30 +12,44 @@ from .base import SWITCH_RIGHT, Neighbours, Planner, TrafficView, longitudinal_a
 
 @dataclass
 class PID:
-    """A PID controller on speed error, one state per env. Its integral and last error are
-    dropped whenever an env's query is not the step right after the last one (a new episode, or
-    an agent that did not ask the planner last step), since they would be stale."""
+    """A PID controller on speed error, one state per env of the batch. Its integral and last error
+    are dropped whenever an env's query is not the step right after its last one (a new episode, or
+    an agent that did not ask the planner last step), since they would be stale. Only the envs
+    asked about change their state."""
 
     kp: float
     ki: float
     kd: float
     dt_s: float
 
-    def __post_init__(self):
-        self._integral = np.zeros(0)
-        self._last_error = np.zeros(0)
-        self._last_step = np.zeros(0, dtype=np.int64)
+    STATE = ("integral", "last_error", "last_step")
 
-    def __call__(self, error: np.ndarray, step: np.ndarray) -> np.ndarray:
-        n = len(error)
-        if len(self._integral) != n:
-            self._integral, self._last_error = np.zeros(n), np.zeros(n)
-            self._last_step = np.full(n, -10, dtype=np.int64)
-        fresh = step != self._last_step + 1
-        self._integral = np.where(fresh, 0.0, self._integral) + error * self.dt_s
-        derivative = np.where(fresh, 0.0, (error - self._last_error) / self.dt_s)
-        self._last_error, self._last_step = error.copy(), step.copy()
-        return self.kp * error + self.ki * self._integral + self.kd * derivative
+    def __post_init__(self):
+        self.reset(0)
+
+    def reset(self, batch_size: int) -> None:
+        self.integral, self.last_error = np.zeros(batch_size), np.zeros(batch_size)
+        self.last_step = np.full(batch_size, -10, dtype=np.int64)
+
+    def __call__(self, error: np.ndarray, step: np.ndarray, rows: np.ndarray, batch_size: int) -> np.ndarray:
+        """The control output for envs ``rows`` of a batch of ``batch_size`` (errors and steps of those envs)."""
+        if len(self.integral) != batch_size:
+            self.reset(batch_size)
+        fresh = step != self.last_step[rows] + 1
+        integral = np.where(fresh, 0.0, self.integral[rows]) + error * self.dt_s
+        derivative = np.where(fresh, 0.0, (error - self.last_error[rows]) / self.dt_s)
+        self.integral[rows], self.last_error[rows], self.last_step[rows] = integral, error, step
+        return self.kp * error + self.ki * integral + self.kd * derivative
+
+    def get_state(self, batch_size: int) -> dict[str, np.ndarray]:
+        if len(self.integral) != batch_size:
+            self.reset(batch_size)
+        return {f"pid.{name}": getattr(self, name).copy() for name in self.STATE}
+
+    def set_state(self, state: dict[str, np.ndarray]) -> None:
+        for name in self.STATE:
+            if f"pid.{name}" in state:
+                setattr(self, name, np.array(state[f"pid.{name}"], dtype=getattr(self, name).dtype))
 
 
 class P1(Planner):
@@ -69,8 +83,14 @@ class P1(Planner):
     def decide(self, view: TrafficView) -> np.ndarray:
         here, right = view.neighbours(0), view.neighbours(+1)
         switch = view.can_start_switch() & self.switch_is_safe(view, here, right)
-        accel = self.pid(self.follow_speed(view, here) - view.speed_mps, view.step)
+        accel = self.pid(self.follow_speed(view, here) - view.speed_mps, view.step, view.rows, view.batch_size)
         return np.where(switch, SWITCH_RIGHT, longitudinal_action(accel, self.deadband_mps2))
+
+    def get_state(self, batch_size: int) -> dict[str, np.ndarray]:
+        return self.pid.get_state(batch_size)
+
+    def set_state(self, state: dict[str, np.ndarray]) -> None:
+        self.pid.set_state(state)
 
     def switch_is_safe(self, view: TrafficView, here: Neighbours, right: Neighbours) -> np.ndarray:
         """Sufficient gaps: ahead in the ego's lane, ahead and behind in the right lane."""

@@ -20,8 +20,9 @@ from collections import Counter
 import gymnasium as gym
 import numpy as np
 
-from .. import ENV_ID
 from ..config import MPS_TO_KMH, ScenarioConfig
+from ..decisions import step_watching
+from ..env import ENV_ID
 from ..evaluation import Policy
 from ..sim import Scene
 
@@ -61,47 +62,55 @@ def cause(ego_switching: bool, ego_speed_mps: float, v: dict) -> str:
 def classify(policy: Policy, config: ScenarioConfig, episodes: int, seed: int, num_envs: int = 64,
              scene: Scene | None = None) -> dict:
     """Run ``episodes`` greedy episodes from env seeds ``seed + i`` (the first of each env from
-    ``scene`` when given) and classify every collision and safety breaking; returns the outcome
-    counts, the causes as shares of episodes, and every event."""
+    ``scene`` when given; an agent in its own env, as :func:`advdrive.evaluation.run_episodes` runs it)
+    and classify every collision and safety breaking; returns the outcome counts, the causes as
+    shares of episodes, and every event, with the vehicle met as it was one simulator step before."""
     env = gym.make_vec(ENV_ID, num_envs=num_envs, vectorization_mode="vector_entry_point", config=config)
+    if hasattr(policy, "wrap_env"):
+        env = policy.wrap_env(env)
     rng = np.random.default_rng(seed)
     obs, infos = env.reset(seed=seed, options=None if scene is None else {"scene": scene})
     events, outcomes = [], Counter()
-    done, starting = 0, np.zeros(num_envs, bool)
-    previous = infos
-    while done < episodes:
-        speed_before = np.asarray(infos["speed_kmh"]) / MPS_TO_KMH
-        switching_before = np.asarray(infos["switching"]).copy()
-        previous = infos
-        obs, _, term, trunc, infos = env.step(policy(obs, infos, rng))
-        for i in np.nonzero((term | trunc) & ~starting)[0]:
-            if done >= episodes:
+    state = {"done": 0, "previous": infos}
+
+    def watch(_obs, rewards, term, trunc, step_infos, counted):
+        previous = state["previous"]
+        for i in np.nonzero((term | trunc) & counted)[0]:
+            if state["done"] >= episodes:
                 break
-            done += 1
-            outcome = str(infos["outcome"][i])
+            state["done"] += 1
+            outcome = str(step_infos["outcome"][i])
             outcomes[outcome] += 1
-            if outcome not in EVENTS:
-                continue
-            k = met_vehicle(infos["vehicles"], i, config.safety_distance_m)
-            row = None if k is None else {f: float(infos["vehicles"][f][i][k]) for f in
-                                          ("dy_m", "dx_m", "gap_m", "speed_mps", "lateral_speed_mps", "length_m")}
-            seen = None if k is None else {f: float(previous["vehicles"][f][i][k]) for f in ("dy_m", "dx_m", "gap_m",
-                                                                                          "speed_mps")}
-            events.append({"outcome": outcome, "cause": cause(bool(switching_before[i] or infos["switching"][i]),
-                                                               float(speed_before[i]), row),
-                           "vehicle_at_event": row, "vehicle_one_step_before": seen,
-                           "in_grid_one_step_before": None if seen is None else
-                           bool(-config.grid_behind_m <= seen["dy_m"] < config.grid_ahead_m
-                                and abs(seen["dx_m"]) < (config.grid_lanes / 2) * config.lane_width_m),
-                           "ego_speed_mps_one_step_before": float(speed_before[i]),
-                           "step": int(infos["step"][i])})
-        starting = term | trunc
+            if outcome in EVENTS:
+                events.append(_event(outcome, i, step_infos, previous, config))
+        state["previous"] = step_infos
+
+    while state["done"] < episodes:
+        obs, _, _, _, infos = step_watching(env, policy(obs, infos, rng), watch)
     env.close()
+    done = state["done"]
     table = Counter((e["outcome"], e["cause"]) for e in events)
     return {"episodes": done, "outcomes": dict(outcomes),
             "causes": [{"outcome": o, "cause": c, "count": n, "percent_of_episodes": 100 * n / done}
                        for (o, c), n in table.most_common()],
             "events": events}
+
+
+def _event(outcome: str, i: int, infos: dict, previous: dict, config: ScenarioConfig) -> dict:
+    """One collision or safety breaking of env i: its cause, the vehicle met then and a step before."""
+    speed_before = float(previous["speed_kmh"][i]) / MPS_TO_KMH
+    k = met_vehicle(infos["vehicles"], i, config.safety_distance_m)
+    row = None if k is None else {f: float(infos["vehicles"][f][i][k]) for f in
+                                  ("dy_m", "dx_m", "gap_m", "speed_mps", "lateral_speed_mps", "length_m")}
+    seen = None if k is None else {f: float(previous["vehicles"][f][i][k]) for f in ("dy_m", "dx_m", "gap_m",
+                                                                                  "speed_mps")}
+    return {"outcome": outcome, "cause": cause(bool(previous["switching"][i] or infos["switching"][i]), speed_before,
+                                               row),
+            "vehicle_at_event": row, "vehicle_one_step_before": seen,
+            "in_grid_one_step_before": None if seen is None else
+            bool(-config.grid_behind_m <= seen["dy_m"] < config.grid_ahead_m
+                 and abs(seen["dx_m"]) < (config.grid_lanes / 2) * config.lane_width_m),
+            "ego_speed_mps_one_step_before": speed_before, "step": int(infos["step"][i])}
 
 
 def vehicles_at(trace, t: int, config: ScenarioConfig) -> dict:

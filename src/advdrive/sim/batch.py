@@ -10,6 +10,7 @@ from __future__ import annotations
 import sys
 from functools import cached_property
 from pathlib import Path
+from typing import NamedTuple
 
 import numpy as np
 
@@ -27,6 +28,7 @@ from .layout import (
     N_OUT,
     OUT_OUTCOME,
     OUT_REWARD,
+    PENDING_RESET,
     PRESENT,
     SPEED,
     TIMEOUT,
@@ -38,6 +40,28 @@ from .layout import (
     params_from_config,
 )
 from .scene import Scene
+
+
+class SimState(NamedTuple):
+    """Everything that determines the future of every env, as arrays with a leading env axis (the
+    shape of gymnax's ``EnvState``); the layouts are :mod:`advdrive.sim.layout`'s."""
+
+    vehicles: np.ndarray  # float64 (num_envs, N_FIELDS, 1 + n_others), field-major; slot 0 is the ego
+    counters: np.ndarray  # int64 (num_envs, N_COUNTERS): steps, pending reset, ego target lane
+    streams: np.ndarray  # uint64 (num_envs,): each env's random stream
+    order: np.ndarray  # int64 (num_envs, 1 + n_others): vehicle slots sorted by Y, kept between steps
+
+    def rows(self, rows: np.ndarray) -> SimState:
+        """A copy of the envs ``rows`` only."""
+        return SimState(*(a[rows] for a in self))
+
+    def to_arrays(self) -> dict[str, np.ndarray]:
+        """Named arrays for a checkpoint: ``sim.vehicles``, ``sim.counters``, ..."""
+        return {f"sim.{name}": a for name, a in zip(self._fields, self, strict=True)}
+
+    @classmethod
+    def from_arrays(cls, arrays: dict[str, np.ndarray]) -> SimState:
+        return cls(*(np.asarray(arrays[f"sim.{name}"]) for name in cls._fields))
 
 
 class StepResult:
@@ -94,23 +118,23 @@ def _say_when_compiling() -> None:
 
 
 class TrafficBatch:
-    """State and kernels of ``n_envs`` adversary lane-change simulations."""
+    """State and kernels of ``num_envs`` adversary lane-change simulations."""
 
-    def __init__(self, config: ScenarioConfig, n_envs: int, *, parallel: bool, vehicle_list: bool,
+    def __init__(self, config: ScenarioConfig, num_envs: int, *, parallel: bool, vehicle_list: bool,
                  fresh_outputs: bool = True):
         _say_when_compiling()
-        if not isinstance(n_envs, (int, np.integer)) or n_envs < 1:
-            raise ValueError(f"n_envs must be a positive integer, got {n_envs!r}")
+        if not isinstance(num_envs, (int, np.integer)) or num_envs < 1:
+            raise ValueError(f"num_envs must be a positive integer, got {num_envs!r}")
         self.config = config
-        self.n_envs = int(n_envs)
+        self.num_envs = int(num_envs)
         self.params = params_from_config(config)
-        # Field-major (n_envs, N_FIELDS, 1 + n_others): one field of all vehicles is contiguous,
-        # which keeps the all-pairs loops of the kernel branch-free and vectorisable.
-        self.vehicles = np.zeros((n_envs, N_FIELDS, 1 + config.n_others))
-        self.counters = np.zeros((n_envs, N_COUNTERS), dtype=np.int64)
-        self.streams = np.zeros(n_envs, dtype=np.uint64)
-        # Vehicle slots sorted by Y, kept from step to step so the leader search stays cheap.
-        self.order = np.tile(np.arange(1 + config.n_others, dtype=np.int64), (n_envs, 1))
+        # Field-major (num_envs, N_FIELDS, 1 + n_others): one field of all vehicles is contiguous,
+        # which keeps the all-pairs loops of the kernel branch-free and vectorisable. Vehicle slots
+        # sorted by Y are kept from step to step so the leader search stays cheap.
+        self.state = SimState(vehicles=np.zeros((num_envs, N_FIELDS, 1 + config.n_others)),
+                              counters=np.zeros((num_envs, N_COUNTERS), dtype=np.int64),
+                              streams=np.zeros(num_envs, dtype=np.uint64),
+                              order=np.tile(np.arange(1 + config.n_others, dtype=np.int64), (num_envs, 1)))
         self.vehicle_list = vehicle_list
         self._step_kernel = kernels.step_parallel if parallel else kernels.step_serial
         self._no_list = np.zeros((0, config.n_others), dtype=VEHICLE_DTYPE)
@@ -121,8 +145,8 @@ class TrafficBatch:
 
     def reset(self, mask: np.ndarray | None = None) -> StepResult:
         """Start new episodes in the envs selected by ``mask`` (all by default)."""
-        mask = np.ones(self.n_envs, dtype=np.bool_) if mask is None else np.asarray(mask, dtype=np.bool_)
-        kernels.reset_masked(self.vehicles, self.counters, self.streams, self.order, mask, self.params)
+        mask = np.ones(self.num_envs, dtype=np.bool_) if mask is None else np.asarray(mask, dtype=np.bool_)
+        kernels.reset_masked(*self.state, mask, self.params)
         return self.observe()
 
     def observe(self) -> StepResult:
@@ -135,13 +159,13 @@ class TrafficBatch:
     def step(self, actions: np.ndarray) -> StepResult:
         """One step of every env (int64 actions); an env whose episode ended last step resets."""
         res = self._outputs()
-        self._step_kernel(self.vehicles, self.counters, self.streams, self.order, actions, self.params,
+        self._step_kernel(*self.state, actions, self.params,
                           res.obs, res.out, self._no_list if res.vehicles is None else res.vehicles)
         return res
 
     def _outputs(self) -> StepResult:
         if self._buffers is None or self.fresh_outputs:
-            n, cfg = self.n_envs, self.config
+            n, cfg = self.num_envs, self.config
             self._buffers = (
                 # channels stacked along the lane axis, so the kernels see one 2-D grid per env
                 np.empty((n, cfg.grid_channels * cfg.grid_lanes, cfg.grid_behind_m + cfg.grid_ahead_m),
@@ -151,36 +175,45 @@ class TrafficBatch:
             )
         return StepResult(*self._buffers)
 
-    # ---- snapshots (checkpoints) -------------------------------------------------------
-    def state_arrays(self) -> dict[str, np.ndarray]:
-        """Copies of everything that determines the future of every env (RNG streams included)."""
-        return {"sim.vehicles": self.vehicles.copy(), "sim.counters": self.counters.copy(),
-                "sim.streams": self.streams.copy(), "sim.order": self.order.copy()}
+    # ---- state: save and restore ---------------------------------------------------------
+    # the live state arrays by name (``self.state`` holds them; these are not copies)
+    vehicles = property(lambda self: self.state.vehicles)
+    counters = property(lambda self: self.state.counters)
+    streams = property(lambda self: self.state.streams)
+    order = property(lambda self: self.state.order)
 
-    def load_state_arrays(self, arrays: dict[str, np.ndarray]) -> None:
-        for name, target in (("sim.vehicles", self.vehicles), ("sim.counters", self.counters),
-                             ("sim.streams", self.streams), ("sim.order", self.order)):
-            value = np.asarray(arrays[name])
+    @property
+    def pending_reset(self) -> np.ndarray:
+        """(num_envs,) bool: the envs whose next step is their autoreset (their episode just ended)."""
+        return self.counters[:, PENDING_RESET] != 0
+
+    def get_state(self) -> SimState:
+        """A copy of every env's state (RNG streams included): the envs continue from it exactly."""
+        return SimState(*(a.copy() for a in self.state))
+
+    def set_state(self, state: SimState) -> None:
+        for name, target, value in zip(SimState._fields, self.state, state, strict=True):
+            value = np.asarray(value)
             if value.shape != target.shape or value.dtype != target.dtype:
-                raise ValueError(f"{name}: saved {value.dtype}{value.shape}, "
+                raise ValueError(f"sim.{name}: saved {value.dtype}{value.shape}, "
                                  f"this batch has {target.dtype}{target.shape}")
             target[...] = value
 
-    def copy_rows(self, rows: np.ndarray) -> tuple[np.ndarray, ...]:
-        """The state of the envs ``rows`` (indices), to put back with :meth:`put_rows`."""
-        return self.vehicles[rows], self.counters[rows], self.streams[rows], self.order[rows]
+    def get_rows(self, rows: np.ndarray) -> SimState:
+        """A copy of the state of the envs ``rows`` (indices), to put back with :meth:`set_rows`."""
+        return self.state.rows(rows)
 
-    def put_rows(self, rows: np.ndarray, saved: tuple[np.ndarray, ...]) -> None:
-        """Return the envs ``rows`` to a :meth:`copy_rows` snapshot: they continue from there exactly."""
-        self.vehicles[rows], self.counters[rows], self.streams[rows], self.order[rows] = saved
+    def set_rows(self, rows: np.ndarray, state: SimState) -> None:
+        """Return the envs ``rows`` to a :meth:`get_rows` copy: they continue from there exactly."""
+        for target, value in zip(self.state, state, strict=True):
+            target[rows] = value
 
     # ---- hand-built scenes -------------------------------------------------------------
     def load_scene(self, e: int, scene: Scene) -> None:
         """Replace env e's traffic by ``scene``; slots the scene does not fill are absent."""
         cfg = self.config
         scene.validate(cfg)
-        kernels.reset_masked(self.vehicles, self.counters, self.streams, self.order,
-                             np.arange(self.n_envs) == e, self.params)
+        kernels.reset_masked(*self.state, np.arange(self.num_envs) == e, self.params)
         v = self.vehicles[e]
         v[:, 1:] = 0.0
         v[X, 0] = v[X_TARGET, 0] = (scene.ego_lane + 0.5) * cfg.lane_width_m

@@ -1,6 +1,6 @@
 """Array layouts shared by the numba kernels and the Python side.
 
-The simulator state is a struct of arrays with a leading ``n_envs`` axis (gymnax-style, but in
+The simulator state is a struct of arrays with a leading ``num_envs`` axis (gymnax-style, but in
 NumPy so numba can compile the step). Vehicle slot 0 of every env is the ego; slots 1.. are the
 other vehicles. Positions are ego-centric longitudinally (the ego sits at ``Y = 0``) and
 road-fixed laterally (``X`` in metres from the left road edge).
@@ -12,7 +12,7 @@ import numpy as np
 
 from ..config import KMH, ScenarioConfig
 
-# ---- vehicle table: float64 (n_envs, N_FIELDS, 1 + n_others), field-major --------------------
+# ---- vehicle table: float64 (num_envs, N_FIELDS, 1 + n_others), field-major --------------------
 X = 0  # lateral centre, m from the left road edge
 Y = 1  # longitudinal centre relative to the ego, m (+ ahead)
 SPEED = 2  # m/s
@@ -29,13 +29,13 @@ LEADER_SPEED = 12  # that leader's speed, m/s
 N_FIELDS = 13
 EGO = 0
 
-# ---- per-env counters: int64 (n_envs, N_COUNTERS) -------------------------------------------
+# ---- per-env counters: int64 (num_envs, N_COUNTERS) -------------------------------------------
 STEPS = 0  # steps taken in the current episode
 PENDING_RESET = 1  # 1 after a terminal step: the next step resets (Gymnasium NEXT_STEP autoreset)
 EGO_TARGET_LANE = 2  # lane the ego is heading to (== its lane when not switching)
 N_COUNTERS = 3
 
-# ---- per-env step outputs: float64 (n_envs, N_OUT), one array so the kernel call stays cheap ---
+# ---- per-env step outputs: float64 (num_envs, N_OUT), one array so the kernel call stays cheap ---
 OUT_REWARD = 0
 OUT_OUTCOME = 1  # outcome code below
 OUT_SPEED_KMH = 2  # ego

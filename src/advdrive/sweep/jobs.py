@@ -20,13 +20,13 @@ from .. import seeds
 from ..agents import AGENTS, DQNConfig
 from ..config import ScenarioConfig
 from ..planners import PLANNERS
-from ..policies import METHOD_ORDER
+from ..policies import methods
 
 FIXED_DQN_FIELDS = ("agent", "seed", "episodes", "scenario")  # set by the job, not by --hp
 
 
 def methods_allowed() -> list[str]:
-    return [m for m in METHOD_ORDER if m in AGENTS or m in PLANNERS]
+    return [m for m in methods() if m in AGENTS or m in PLANNERS]
 
 
 def learns(method: str) -> bool:
