@@ -3,24 +3,51 @@
 from __future__ import annotations
 
 import argparse
+from collections import Counter
+from collections.abc import Callable
+
+from .seeds import MAX_SEED
+
+LARGEST = 10**9  # above this no count (episodes, envs, seeds) is meant: a typo, refused before it overflows
 
 
-def _int_at_least(text: str, low: int, kind: str) -> int:
+def _int_in(text: str, low: int, high: int, kind: str) -> int:
     try:
         value = int(text)
     except ValueError:
         raise argparse.ArgumentTypeError(f"must be a {kind} integer, got {text!r}") from None
     if value < low:
         raise argparse.ArgumentTypeError(f"must be a {kind} integer, got {text}")
+    if value > high:
+        raise argparse.ArgumentTypeError(f"must be at most {high:,}, got {text}")
     return value
 
 
 def positive_int(text: str) -> int:
-    return _int_at_least(text, 1, "positive")
+    return _int_in(text, 1, LARGEST, "positive")
 
 
 def non_negative_int(text: str) -> int:
-    return _int_at_least(text, 0, "non-negative")
+    return _int_in(text, 0, LARGEST, "non-negative")
+
+
+def int_in(low: int, high: int) -> Callable[[str], int]:
+    """An argparse type: an integer in [low, high]."""
+    def parse(text: str) -> int:
+        return _int_in(text, low, high, "positive" if low >= 1 else "non-negative")
+
+    parse.__name__ = f"integer in [{low}, {high}]"
+    return parse
+
+
+def env_count(text: str) -> int:
+    """Envs stepped together: at most 100,000 (about 0.5 GB of simulator state)."""
+    return _int_in(text, 1, 100_000, "positive")
+
+
+def seed_count(text: str) -> int:
+    """A number of training seeds 0..K-1: at most MAX_SEED + 1 (:mod:`advdrive.seeds`)."""
+    return _int_in(text, 1, MAX_SEED + 1, "positive")
 
 
 def seed_list(text: str) -> list[int]:
@@ -30,16 +57,19 @@ def seed_list(text: str) -> list[int]:
         part = part.strip()
         low, dash, high = part.partition("-")
         try:
-            values = list(range(int(low), int(high) + 1)) if dash else [int(part)]
+            first, last = (int(low), int(high)) if dash else (int(part), int(part))
         except ValueError:
             raise argparse.ArgumentTypeError(f"seeds are non-negative integers like 0-4 or 0,3,7, got {text!r}") \
                 from None
+        if max(first, last) > MAX_SEED:
+            raise argparse.ArgumentTypeError(f"seeds go up to {MAX_SEED} (docs/evaluation.md), got {part!r}")
+        values = list(range(first, last + 1))
         if dash and int(high) < int(low):
             raise argparse.ArgumentTypeError(f"seed range {part!r} is reversed; write {high}-{low}")
         seeds += values
     if not seeds:
         raise argparse.ArgumentTypeError("the seed list is empty")
-    duplicated = sorted({s for s in seeds if seeds.count(s) > 1})
+    duplicated = sorted(s for s, n in Counter(seeds).items() if n > 1)
     if duplicated:
         raise argparse.ArgumentTypeError(f"seed(s) {duplicated} appear more than once in {text!r}")
     return seeds

@@ -8,9 +8,10 @@ import sys
 import time
 from pathlib import Path
 
-from .arguments import non_negative_int, positive_int, seed_list
+from .arguments import env_count, int_in, non_negative_int, positive_int, seed_count, seed_list
 from .config import ScenarioConfig
 from .files import check_writable, write_text_atomic
+from .locks import folder_lock
 
 
 def write_json_atomic(path: Path, data: dict) -> None:
@@ -40,9 +41,8 @@ def cmd_simulate(args: argparse.Namespace) -> int:
 
 def cmd_evaluate(args: argparse.Namespace) -> int:
     from .evaluation import format_table, run_episodes
-    from .policies import resolve
+    from .policies import agent_scenario, load_agent, resolve
 
-    config = ScenarioConfig.from_overrides(args.set)
     if args.out and Path(args.out).suffix == ".md":
         raise ValueError(f"--out {args.out}: --out names the JSON results and the Markdown table goes beside it "
                          f"with .md, so this one file would be written twice; give --out a .json name")
@@ -56,6 +56,10 @@ def cmd_evaluate(args: argparse.Namespace) -> int:
         raise ValueError(f"--policy {args.policy!r} names no policy; choose from {', '.join(policy_names())}")
     if args.checkpoint and len(names) != 1:
         raise ValueError("--checkpoint goes with exactly one --policy (the agent it holds)")
+    trained = load_agent(args.checkpoint, expect_agent=names[0]).cfg if args.checkpoint else None
+    # an agent drives in the scenario of its run, with --set on top for all but what it observes
+    config = agent_scenario(trained.scenario, args.set, args.checkpoint) if trained else \
+        ScenarioConfig.from_overrides(args.set)
     policies = {name: resolve(name, config, args.checkpoint) for name in names}  # fail before any run
     results = [run_episodes(policy, args.episodes, seed=args.seed, num_envs=args.num_envs, config=config,
                             policy_name=name) for name, policy in policies.items()]
@@ -63,6 +67,9 @@ def cmd_evaluate(args: argparse.Namespace) -> int:
     print(f"\n{args.episodes} test episodes each, env seeds {args.seed}..{args.seed + results[0].num_envs - 1}")
     if args.out:
         data = results[0].to_dict() if len(results) == 1 else {r.policy: r.to_dict() for r in results}
+        if trained is not None:  # what the agent was trained on, beside what it was tested on ("config")
+            data["trained"] = {"checkpoint": str(args.checkpoint), "scenario": trained.scenario.to_dict(),
+                               "decision_interval": trained.decision_interval}
         write_json_atomic(Path(args.out), data)
         write_text_atomic(Path(args.out).with_suffix(".md"), format_table(results) + "\n")
         print(f"wrote {args.out} and {Path(args.out).with_suffix('.md')}")
@@ -82,10 +89,12 @@ def cmd_train(args: argparse.Namespace) -> int:
             "scenario": ScenarioConfig.from_overrides(args.set, base=preset_scenario(args.preset)), **hp}
     cfgs = [DQNConfig.from_dict({**base, "seed": s}) for s in seeds]
     check_writable(args.out, directory=True)
+    _check_run_kind(Path(args.out), several=args.seeds is not None)
     run_dirs = seed_dirs(args.out, seeds) if args.seeds is not None else [Path(args.out)]
     started = time.perf_counter()
     try:
-        logs = train_and_select(cfgs, run_dirs)
+        with folder_lock(args.out, "run folder"):  # one writer: a --seed run and a --seeds run of one folder too
+            logs = train_and_select(cfgs, run_dirs)
     except KeyboardInterrupt as stop:
         print(f"\nadvdrive: {stop or 'interrupted'}", file=sys.stderr)
         return 130
@@ -99,6 +108,16 @@ def cmd_train(args: argparse.Namespace) -> int:
     chosen = " and selected.safetensors (checkpoint selection)" if cfgs[0].snapshot_every else ""
     print(f"wrote {where}episodes.csv, {where}checkpoint/{chosen} ({seconds:.0f} s this call)")
     return 0
+
+
+def _check_run_kind(out: Path, several: bool) -> None:
+    """A folder holds one run (``--seed``) or the runs of several seeds (``--seeds``: ``seed<s>/``), not both."""
+    seed_runs = sorted(p.name for p in out.glob("seed[0-9]*") if (p / "config.json").is_file())
+    if not several and seed_runs:
+        raise ValueError(f"--out {out} holds the runs of several seeds ({', '.join(seed_runs[:3])}...): give one of "
+                         "them as --out, or train with --seeds")
+    if several and (out / "config.json").is_file():
+        raise ValueError(f"--out {out} holds one run (trained with --seed): train --seeds into another folder")
 
 
 def cmd_reproduce(args: argparse.Namespace) -> int:
@@ -135,7 +154,7 @@ def build_parser() -> argparse.ArgumentParser:
     sim.add_argument("--policy", choices=sorted(SCRIPTED_POLICIES), default="random")
     sim.add_argument("--episodes", type=positive_int, default=500)
     sim.add_argument("--seed", type=non_negative_int, default=0)
-    sim.add_argument("--num-envs", type=positive_int, default=64, help="envs stepped together (batched)")
+    sim.add_argument("--num-envs", type=env_count, default=64, help="envs stepped together (batched)")
     sim.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
                      help="override a ScenarioConfig field, e.g. --set adversary_lane_change_prob=0")
     sim.add_argument("--out", help="also write the results as JSON here")
@@ -147,7 +166,7 @@ def build_parser() -> argparse.ArgumentParser:
     ev.add_argument("--episodes", type=positive_int, default=1000)
     ev.add_argument("--seed", type=non_negative_int, default=TEST.base,
                     help="first env seed (test seeds, apart from training's)")
-    ev.add_argument("--num-envs", type=positive_int, default=64)
+    ev.add_argument("--num-envs", type=env_count, default=64)
     ev.add_argument("--set", action="append", default=[], metavar="KEY=VALUE", help="override a ScenarioConfig field")
     ev.add_argument("--out", help="write the results (rates, intervals, config, seeds, per-episode) as JSON")
     ev.add_argument("--checkpoint", metavar="RUN_DIR", help="the training run of an agent policy "
@@ -176,13 +195,13 @@ def build_parser() -> argparse.ArgumentParser:
                         "write Table 1 and Figure 2")
     rp.add_argument("--full", action="store_true",
                     help="the paper's protocol: 10,000 training episodes per agent, 1,000 test episodes per method")
-    rp.add_argument("--seeds", type=positive_int, default=1, help="training seeds per agent")
+    rp.add_argument("--seeds", type=seed_count, default=1, help="training seeds per agent (seeds 0..K-1)")
     rp.add_argument("--out", help="where Table 1 and Figure 2 go (default results/, with --full results/full/)")
     rp.add_argument("--runs", default="runs", help="where training runs live (resumed when rerun)")
-    rp.add_argument("--workers", type=positive_int, help="training processes at a time (default: the cores)")
+    rp.add_argument("--workers", type=int_in(1, 1024), help="training processes at a time (default: the cores)")
     rp.add_argument("--preset", choices=sorted(PRESETS), default="paper",
                     help="learner settings: the paper's (default) or the tuned ones (docs/learning.md)")
-    rp.add_argument("--group-size", type=positive_int, default=DEFAULT_GROUP_SIZE,
+    rp.add_argument("--group-size", type=int_in(1, 1024), default=DEFAULT_GROUP_SIZE,
                     help=f"seeds of an agent stacked in one process, at most (default {DEFAULT_GROUP_SIZE})")
     rp.add_argument("--ray", action="store_true", help="run the jobs as Ray tasks (pip install 'advdrive[ray]')")
     rp.add_argument("--address", help="the Ray cluster to join (with --ray; default: $RAY_ADDRESS, else a Ray "
@@ -218,6 +237,10 @@ def main(argv: list[str] | None = None) -> int:
     except ValueError as e:
         print(f"advdrive: error: {e}", file=sys.stderr)
         return 2
+    except OSError as e:  # a full disk, a file-size limit: what was written before stays whole
+        print(f"advdrive: error: {e} (finished work is kept; rerun the same command once it can write, and it "
+              "resumes)", file=sys.stderr)
+        return 1
 
 
 if __name__ == "__main__":

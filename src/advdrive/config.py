@@ -16,6 +16,11 @@ from typing import Any
 from .settings import check_fields, from_mapping, parse_pairs, require, setting
 
 MPS_TO_KMH = 3.6  # m/s -> km/h
+# The fields that decide what the occupancy grid shows (its shape, channels and scale): a trained
+# agent can only be driven with the values it was trained on; everything else (traffic, rewards,
+# episode length) may change between training and testing.
+OBSERVATION_FIELDS = ("grid_lanes", "grid_behind_m", "grid_ahead_m", "show_ego_in_grid", "road_edge_value",
+                      "grid_motion_channel", "speed_limit_kmh")
 KMH = 1.0 / MPS_TO_KMH  # km/h -> m/s
 
 

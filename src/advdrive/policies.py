@@ -12,9 +12,10 @@ from pathlib import Path
 import numpy as np
 
 from .agents import AGENTS, GreedyAgent
-from .config import ScenarioConfig
+from .config import OBSERVATION_FIELDS, ScenarioConfig
 from .evaluation import Policy
 from .planners import PLANNERS, make_planner
+from .settings import parse_pairs
 from .sim.layout import ACCELERATE, NO_ACTION, SWITCH_RIGHT
 
 # Table 1's rows, in the paper's order (methods added since come after them: methods())
@@ -78,16 +79,31 @@ def load_agent(checkpoint: str | Path, expect_agent: str | None = None):
     return GreedyAgent.from_checkpoint(checkpoint, expect_agent=expect_agent)
 
 
+def agent_scenario(trained: ScenarioConfig, pairs: list[str], run: str | Path = "the run") -> ScenarioConfig:
+    """The scenario to drive a trained agent in: the one it trained on, with the ``--set`` pairs on top.
+    What the network observes (``OBSERVATION_FIELDS``) comes from the run: a pair that changes it is
+    refused, naming the field; traffic, rewards and episode length may change."""
+    given = parse_pairs(ScenarioConfig, pairs, "--set")
+    check_observation(trained, trained.replace(**given), run)
+    return trained.replace(**given)
+
+
+def check_observation(trained: ScenarioConfig, asked: ScenarioConfig, run: str | Path) -> None:
+    wrong = [f for f in OBSERVATION_FIELDS if getattr(trained, f) != getattr(asked, f)]
+    if wrong:
+        fields = ", ".join(f"{f}={getattr(trained, f)!r} (asked {getattr(asked, f)!r})" for f in wrong)
+        raise ValueError(f"{run} was trained observing {fields}; what an agent observes comes from its run: drop "
+                         "that --set (traffic settings, rewards and max_steps may change)")
+
+
 def resolve(name: str, scenario: ScenarioConfig, checkpoint: str | Path | None = None) -> Policy:
     """The batch policy called ``name``: scripted, a planner on ``scenario``, or the agent in
-    ``checkpoint`` (which must have been trained on ``scenario``)."""
+    ``checkpoint`` (which must observe ``scenario`` as it was trained to: :func:`check_observation`)."""
     if name in agent_names():
         if checkpoint is None:
             raise ValueError(f"policy {name!r} is a trained agent: give its run directory with --checkpoint RUN_DIR")
         agent = load_agent(checkpoint, expect_agent=name)
-        if agent.cfg.scenario != scenario:
-            raise ValueError(f"{checkpoint} was trained on another scenario than the one asked for; "
-                             "pass the same --set overrides as in training")
+        check_observation(agent.cfg.scenario, scenario, checkpoint)
         return agent
     if checkpoint is not None:
         raise ValueError(f"--checkpoint goes with an agent policy ({', '.join(agent_names())}), not {name!r}")

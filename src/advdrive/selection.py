@@ -19,8 +19,10 @@ from typing import Any
 
 from . import seeds
 from .agents import DQNConfig, GreedyAgent, checkpoint, train_seeds
+from .agents.runs import check_runs
 from .evaluation import run_episodes
 from .files import write_file_atomic, write_text_atomic
+from .locks import folder_lock, folder_locks
 
 
 def selection_seed(cfg: DQNConfig) -> int:
@@ -37,15 +39,36 @@ def candidates(run_dir: Path, cfg: DQNConfig) -> list[tuple[int, Path]]:
 
 
 def select_checkpoint(run_dir: str | Path, cfg: DQNConfig) -> dict[str, Any]:
-    """Score every candidate of a finished run on the selection seeds and keep the best (resumes:
-    a run with its ``selection.json`` is left as it is)."""
+    """Score every candidate of a finished run on the selection seeds and keep the best. Resumes: a
+    selection that is whole (``selection.json`` of this run, ``selected.safetensors`` the very
+    candidate it names) is left as it is; a garbled, truncated or foreign one is made again."""
     run_dir = Path(run_dir)
-    done = run_dir / checkpoint.SELECTION_FILE
-    if done.is_file() and (run_dir / checkpoint.SELECTED_FILE).is_file():
-        return json.loads(done.read_text())
+    with folder_lock(run_dir, "run folder"):
+        done = finished_selection(run_dir, cfg)
+        return done if done is not None else _select(run_dir, cfg)
+
+
+def finished_selection(run_dir: Path, cfg: DQNConfig) -> dict[str, Any] | None:
+    """The run's selection if it is whole, else None."""
+    selected = run_dir / checkpoint.SELECTED_FILE
+    try:
+        summary = json.loads((run_dir / checkpoint.SELECTION_FILE).read_text())
+        chosen = run_dir / summary["selected"]["file"]
+        whole = (summary["seed"] == selection_seed(cfg) and summary["episodes_each"] == cfg.select_episodes
+                 and selected.read_bytes() == chosen.read_bytes())
+        _, config, _ = checkpoint.read_model(selected)
+    except (OSError, ValueError, KeyError, TypeError):  # missing, garbled, truncated, not ours
+        return None
+    return summary if whole and not checkpoint.config_diff(config, cfg.to_dict()) else None
+
+
+def _select(run_dir: Path, cfg: DQNConfig) -> dict[str, Any]:
     rows = []
     for episodes, path in candidates(run_dir, cfg):
         agent = GreedyAgent.from_checkpoint(path, expect_agent=cfg.agent)
+        if checkpoint.config_diff(agent.cfg.to_dict(), cfg.to_dict()):
+            raise checkpoint.CheckpointError(f"{path} was written by another run than {run_dir}'s; remove it and "
+                                             "rerun the training command")
         result = run_episodes(agent, cfg.select_episodes, seed=selection_seed(cfg),
                               num_envs=min(seeds.MAX_BLOCK_ENVS, cfg.select_episodes), config=cfg.scenario,
                               policy_name=cfg.agent, progress=False)
@@ -56,15 +79,17 @@ def select_checkpoint(run_dir: str | Path, cfg: DQNConfig) -> dict[str, Any]:
     write_file_atomic(run_dir / checkpoint.SELECTED_FILE, lambda tmp: shutil.copyfile(run_dir / best["file"], tmp))
     summary = {"selected": best, "candidates": rows, "seed": selection_seed(cfg),
                "episodes_each": cfg.select_episodes, "score": "success % - collision %"}
-    write_text_atomic(done, json.dumps(summary, indent=2))  # last: it marks the selection as done
+    write_text_atomic(run_dir / checkpoint.SELECTION_FILE, json.dumps(summary, indent=2))  # last: marks it done
     return summary
 
 
 def train_and_select(cfgs: Sequence[DQNConfig], run_dirs: Sequence[str | Path], *, progress: bool = True,
                      on_progress: Callable[[dict[str, float]], None] | None = None) -> list[list[dict[str, Any]]]:
-    """:func:`advdrive.agents.train_seeds`, then checkpoint selection for runs that take snapshots."""
-    logs = train_seeds(cfgs, run_dirs, progress=progress, on_progress=on_progress)
-    for cfg, run_dir in zip(cfgs, run_dirs, strict=True):
-        if cfg.snapshot_every:
-            select_checkpoint(run_dir, cfg)
+    """:func:`advdrive.agents.train_seeds`, then checkpoint selection for runs that take snapshots, all
+    under the run folders' locks."""
+    with folder_locks(check_runs(cfgs, run_dirs)):  # refused before the locks create anything
+        logs = train_seeds(cfgs, run_dirs, progress=progress, on_progress=on_progress)
+        for cfg, run_dir in zip(cfgs, run_dirs, strict=True):
+            if cfg.snapshot_every:
+                select_checkpoint(run_dir, cfg)
     return logs

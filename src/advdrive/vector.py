@@ -32,6 +32,7 @@ from .sim.layout import (
 from .sim.rng import draw_stream_seed
 
 _OUTCOMES = np.array(OUTCOME_NAMES, dtype=object)
+MAX_ENVS = 1_000_000  # about 5 GB of simulator state and outputs: a batch past this is a typo
 
 
 class AdversaryLaneChangeVectorEnv(VectorEnv):
@@ -66,6 +67,8 @@ class AdversaryLaneChangeVectorEnv(VectorEnv):
         if render_mode is not None and render_mode not in RENDER_MODES:
             raise ValueError(f"render_mode must be one of {RENDER_MODES} or None, got {render_mode!r}")
         self.config = ScenarioConfig.coerce(config)
+        if not isinstance(num_envs, (int, np.integer)) or not 1 <= num_envs <= MAX_ENVS:
+            raise ValueError(f"num_envs must be an integer in [1, {MAX_ENVS:,}], got {num_envs!r}")
         self.num_envs = int(num_envs)
         parallel = self.num_envs >= 8 if parallel is None else bool(parallel)
         self.sim = TrafficBatch(self.config, self.num_envs, parallel=parallel, vehicle_list=bool(vehicle_list),

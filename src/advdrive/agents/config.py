@@ -16,6 +16,7 @@ from ..config import ScenarioConfig
 from ..settings import check_fields, from_mapping, parse_pairs, require, setting
 from ..sim.layout import N_ACTIONS
 
+MAX_NETWORK_WEIGHTS = 100_000_000  # 400 MB a network, times 4 with target and Adam: far past any sensible learner
 # agent name -> the planners it has as single-step options, in action order (4, 5, ...)
 AGENTS: dict[str, tuple[str, ...]] = {"primitive": (), "ours-p1": ("p1",), "ours-p3": ("p3",)}
 
@@ -58,7 +59,7 @@ class DQNConfig:
     target_update_steps: int = setting(100, 1, doc="paper: target network update frequency 100 (env steps)")
     epsilon_start: float = setting(0.1, 0.0, 1.0, "paper")
     epsilon_end: float = setting(0.02, 0.0, 1.0, "paper")
-    hidden_sizes: tuple[int, ...] = setting((128, 128, 128), 1, doc="paper: three hidden layers of 128, tanh")
+    hidden_sizes: tuple[int, ...] = setting((128, 128, 128), 1, 65_536, "paper: three hidden layers of 128, tanh")
     exploration_fraction: float = setting(0.1, 0.0, 1.0, "epsilon decays over this fraction of the training "
                                                          "episodes", lo_open=True)
     batch_size: int = setting(32, 1)
@@ -66,7 +67,7 @@ class DQNConfig:
     train_frequency: int = setting(4, 1, doc="env steps per gradient step")
     max_grad_norm: float = setting(10.0, 0.0, doc="gradient norm clipping", lo_open=True)
     num_envs: int = setting(8, 1, 1000, "envs stepped together to collect experience (per learner)")
-    torch_threads: int = setting(1, 1, doc="a 500-128-128-128 MLP on batches of 32 is fastest on one thread")
+    torch_threads: int = setting(1, 1, 512, "a 500-128-128-128 MLP on batches of 32 is fastest on one thread")
     checkpoint_minutes: float = setting(5.0, 0.0, doc="minutes between checkpoints", lo_open=True)
     # learner options (issue 11), all off in the paper's preset; sources in docs/agents.md
     double_dqn: bool = setting(False, doc="van Hasselt et al. 2016: the online net picks a', the target net values it")
@@ -88,6 +89,11 @@ class DQNConfig:
         require(self.batch_size <= self.buffer_size <= 100_000_000, "DQNConfig.buffer_size",
                 f"must be >= batch_size and <= 10^8, got {self.buffer_size!r}")
         seeds.check_training_seed(self.seed, self.num_envs)
+        sizes = [self.obs_size, *self.hidden_sizes, self.n_actions + 1]
+        weights = sum(a * b for a, b in zip(sizes, sizes[1:], strict=False))
+        require(weights <= MAX_NETWORK_WEIGHTS, "DQNConfig.hidden_sizes",
+                f"make a network of {weights:,} weights, more than the {MAX_NETWORK_WEIGHTS:,} allowed, got "
+                f"{list(self.hidden_sizes)}")
 
     @property
     def planners(self) -> tuple[str, ...]:

@@ -9,6 +9,7 @@ from collections.abc import Callable, Sequence
 from pathlib import Path
 from typing import Any
 
+from ..locks import folder_locks
 from . import checkpoint, resume
 from .config import DQNConfig, check_stack, normal_config
 from .replay import ReplayBuffer
@@ -44,13 +45,35 @@ def train_seeds(cfgs: Sequence[DQNConfig], run_dirs: Sequence[str | Path], *, pr
     Finished runs are left as they are. Learners resumed at different vector steps (a crash that
     fell between two learners' checkpoint writes) train as separate stacks, one after the other.
     Each learner's checkpoint is read only when its stack starts, one at a time."""
+    run_dirs = check_runs(cfgs, run_dirs)
+    with folder_locks(run_dirs):
+        for cfg, d in zip(cfgs, run_dirs, strict=True):  # every run refused before any is written to
+            checkpoint.check_run_config(d, cfg.to_dict(), normal=normal_config)
+        for cfg, d in zip(cfgs, run_dirs, strict=True):
+            prepare_run_dir(d, cfg)
+        return _train(cfgs, run_dirs, progress, on_progress)
+
+
+def check_runs(cfgs: Sequence[DQNConfig], run_dirs: Sequence[str | Path]) -> list[Path]:
+    """What can be refused before anything is written: the stack, its memory, the run folders."""
     check_stack(cfgs)
-    run_dirs = [Path(d) for d in run_dirs]
-    for cfg, d in zip(cfgs, run_dirs, strict=True):
-        d.mkdir(parents=True, exist_ok=True)
-        checkpoint.remove_partial_checkpoints(d)
-        checkpoint.check_run_config(d, cfg.to_dict(), normal=normal_config)
     check_memory(cfgs[0], len(cfgs))
+    run_dirs = [Path(d) for d in run_dirs]
+    for d in run_dirs:
+        checkpoint.check_run_dir(d)
+    return run_dirs
+
+
+def prepare_run_dir(run_dir: Path, cfg: DQNConfig) -> None:
+    """Make ``run_dir`` this run's: clear what killed writes left, write its config, and drop the
+    snapshots and selection of an earlier run that never reached a checkpoint."""
+    checkpoint.remove_partial_checkpoints(run_dir)
+    checkpoint.write_run_config(run_dir, cfg.to_dict())
+    if checkpoint.state_dir_of(run_dir) is None:
+        checkpoint.remove_stale_outputs(run_dir)
+
+
+def _train(cfgs, run_dirs, progress, on_progress) -> list[list[dict[str, Any]]]:
     state_dirs = [checkpoint.state_dir_of(d) for d in run_dirs]
     logs: dict[int, list[dict[str, Any]]] = {}
     logged = [0] * len(cfgs)  # episodes each learner has so far (for progress reports)
@@ -63,7 +86,7 @@ def train_seeds(cfgs: Sequence[DQNConfig], run_dirs: Sequence[str | Path], *, pr
         logged[k] = len(head["log.episode"])
         if logged[k] >= cfgs[k].episodes:  # finished: nothing to train
             logs[k] = resume.log_rows(head)
-            if not (run_dirs[k] / "episodes.csv").is_file() or checkpoint.read_log(run_dirs[k]) != logs[k]:
+            if _log_on_disk(run_dirs[k]) != logs[k]:
                 checkpoint.write_log_csv(run_dirs[k], logs[k])  # the checkpoint's log is the true one
         else:
             groups.setdefault((*(int(v) for v in head["counters"][:2]), True), []).append(k)
@@ -90,6 +113,14 @@ def train_seeds(cfgs: Sequence[DQNConfig], run_dirs: Sequence[str | Path], *, pr
     if on_progress is not None:
         on_progress({"episodes": sum(logged), "env_steps": steps_before, "steps_s": 0.0})
     return [logs[k] for k in range(len(cfgs))]
+
+
+def _log_on_disk(run_dir: Path) -> list[dict[str, Any]] | None:
+    """``episodes.csv`` as logged, or None where it is missing or garbled (a finished run rewrites it)."""
+    try:
+        return checkpoint.read_log(run_dir)
+    except (OSError, checkpoint.CheckpointError):
+        return None
 
 
 def train(cfg: DQNConfig, run_dir: str | Path, *, progress: bool = True) -> list[dict[str, Any]]:

@@ -7,9 +7,10 @@
 from __future__ import annotations
 
 import argparse
+import math
 from pathlib import Path
 
-from ..arguments import non_negative_int, positive_int
+from ..arguments import env_count, int_in, non_negative_int, positive_int
 from ..config import ScenarioConfig
 from ..seeds import TEST
 from ..sim.layout import ACTION_NAMES
@@ -23,13 +24,6 @@ def _policy_names() -> list[str]:
     return names()
 
 
-def _overrides(pairs: list[str], base: ScenarioConfig) -> ScenarioConfig:
-    """``base`` with the ``--set KEY=VALUE`` pairs applied (validated as in the other commands)."""
-    given = ScenarioConfig.from_overrides(pairs)
-    keys = [pair.partition("=")[0] for pair in pairs]
-    return base.replace(**{key: getattr(given, key) for key in keys})
-
-
 def load_policy(name: str, checkpoint: str | None, pairs: list[str]):
     """(batch policy, scenario). An agent runs on the scenario it was trained on, with ``--set``
     applied on top (e.g. ``max_steps`` to cap episodes); other policies on the default scenario."""
@@ -39,7 +33,7 @@ def load_policy(name: str, checkpoint: str | None, pairs: list[str]):
         if checkpoint is None:
             raise ValueError(f"policy {name!r} is a trained agent: give its run directory with --checkpoint RUN_DIR")
         return load_agent(checkpoint, pairs, expect_agent=name)
-    config = _overrides(pairs, ScenarioConfig())
+    config = ScenarioConfig.from_overrides(pairs)
     return resolve(name, config, checkpoint), config
 
 
@@ -53,7 +47,7 @@ def load_agent(checkpoint: str, pairs: list[str], expect_agent: str | None = Non
     # threads fight the simulator for the cores (20x slower on 2 busy cores).
     torch.set_num_threads(1)
     agent = policies.load_agent(checkpoint, expect_agent=expect_agent)
-    return agent, _overrides(pairs, agent.cfg.scenario)
+    return agent, policies.agent_scenario(agent.cfg.scenario, pairs, checkpoint)
 
 
 # ---- commands ---------------------------------------------------------------------------------------
@@ -112,9 +106,12 @@ def cmd_explain(args: argparse.Namespace) -> int:
 
 # ---- parser ---------------------------------------------------------------------------------------------
 def _positive_float(text: str) -> float:
-    value = float(text)
-    if value <= 0:
-        raise argparse.ArgumentTypeError(f"must be positive, got {text}")
+    try:
+        value = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"must be a number, got {text!r}") from None
+    if not (math.isfinite(value) and 0 < value <= 1000):  # nan passes a "<= 0" test
+        raise argparse.ArgumentTypeError(f"must be a frame rate in (0, 1000], got {text}")
     return value
 
 
@@ -136,7 +133,7 @@ def register(subparsers) -> None:
     rec.add_argument("--seed", type=non_negative_int, default=TEST.base, help="env seed (default: the first test seed)")
     rec.add_argument("--every", type=positive_int, help="keep every K-th step (default 1 for mp4, 5 for gif)")
     rec.add_argument("--fps", type=_positive_float, help="frame rate (default: real time, 1 / (0.016 s * every))")
-    rec.add_argument("--height", type=positive_int, default=720, help="frame height in pixels (even, >= 240)")
+    rec.add_argument("--height", type=int_in(240, 4320), default=720, help="frame height in pixels (even, >= 240)")
     rec.add_argument("--at", type=int, default=60, metavar="STEP", help="with FILE.png: the state after STEP steps")
     _add_set(rec)
     rec.set_defaults(func=cmd_record)
@@ -150,7 +147,7 @@ def register(subparsers) -> None:
                     help=f"the agent's training run (default for agents: {DEFAULT_RUNS}/POLICY-seed0)")
     sm.add_argument("--episodes", type=positive_int, default=200, help="episodes to search")
     sm.add_argument("--seed", type=non_negative_int, default=TEST.base, help="first env seed (default: the test seeds)")
-    sm.add_argument("--num-envs", type=positive_int, default=8)
+    sm.add_argument("--num-envs", type=env_count, default=8)
     sm.add_argument("--per-kind", type=positive_int, default=1, help="strips to draw per kind of moment")
     sm.add_argument("--kinds", help="comma-separated subset of merge-between,pass,adversary-gap")
     sm.add_argument("--out", default="results/success-moments", metavar="DIR")
@@ -163,7 +160,7 @@ def register(subparsers) -> None:
     ex.add_argument("--out", required=True, metavar="DIR")
     ex.add_argument("--episodes", type=positive_int, default=100, help="episodes to run")
     ex.add_argument("--seed", type=non_negative_int, default=TEST.base, help="first env seed (default: the test seeds)")
-    ex.add_argument("--num-envs", type=positive_int, default=8)
+    ex.add_argument("--num-envs", type=env_count, default=8)
     ex.add_argument("--moments", type=positive_int, default=4, help="sampled moments to draw")
     _add_set(ex)
     ex.set_defaults(func=cmd_explain)

@@ -10,12 +10,14 @@ A ``.png`` output is one still frame instead (the state ``at`` of the first epis
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, field
 from pathlib import Path
 
 import imageio.v2 as imageio
 
 from ..config import ScenarioConfig
+from ..files import write_file_atomic
 from .rollout import Painter, Policy, Trace, run_traces
 
 FORMATS = (".mp4", ".gif", ".png")  # .png: one still frame
@@ -68,12 +70,20 @@ def record(policy: Policy, config: ScenarioConfig, episodes: int, out: str | Pat
     if every < 1:
         raise ValueError(f"--every must be >= 1, got {every}")
     fps = 1.0 / (config.dt_s * every) if fps is None else fps
-    if fps <= 0:
-        raise ValueError(f"--fps must be positive, got {fps}")
+    if not (math.isfinite(fps) and fps > 0):
+        raise ValueError(f"--fps must be a positive number, got {fps}")
     path.parent.mkdir(parents=True, exist_ok=True)
     painter = Painter(config, height_px=height_px)
     result = Recording(path, 0, fps, every, (painter.viewer.height_px, painter.viewer.width_px, 3))
-    writer = _writer(path, fps)
+    write_file_atomic(path, lambda tmp: _write_video(tmp, result, policy, config, episodes, seed, every, painter))
+    return result
+
+
+def _write_video(tmp: Path, result: Recording, policy: Policy, config: ScenarioConfig, episodes: int, seed: int,
+                 every: int, painter: Painter) -> None:
+    """The video, into ``tmp`` (beside the target: a failed recording never touches an existing video)."""
+    path = result.path
+    writer = _writer(tmp, result.fps)
     names = getattr(policy, "action_names", None)
     try:
         frame_bytes = painter.viewer.height_px * painter.viewer.width_px * 3
@@ -88,7 +98,6 @@ def record(policy: Policy, config: ScenarioConfig, episodes: int, out: str | Pat
                                     "steps": trace.steps})
     finally:
         writer.close()
-    return result
 
 
 def _choice_lines(trace: Trace, t: int, names: list[str] | None) -> tuple[str, ...]:
@@ -106,8 +115,7 @@ def _still(policy: Policy, config: ScenarioConfig, path: Path, *, seed: int, hei
     painter = Painter(config, height_px=height_px)
     t = min(max(at, 0), trace.steps)
     frame = painter.frame(trace, t, _choice_lines(trace, t, getattr(policy, "action_names", None)))
-    path.parent.mkdir(parents=True, exist_ok=True)
-    imageio.imwrite(path, frame)
+    write_file_atomic(path, lambda tmp: imageio.imwrite(tmp, frame))
     rec = Recording(path, 1, float("nan"), 1, frame.shape)
     rec.episodes.append({"seed": trace.seed, "episode": 0, "outcome": trace.outcome, "steps": trace.steps})
     return rec

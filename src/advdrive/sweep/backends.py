@@ -11,15 +11,20 @@ job runs (through a queue: a multiprocessing manager's locally, a Ray queue acto
 
 from __future__ import annotations
 
+import ctypes
 import multiprocessing
 import os
 import pickle
 import queue
+import signal
+import sys
+import threading
 import time
 import traceback
 from collections.abc import Callable, Iterator, Sequence
 from concurrent.futures import FIRST_COMPLETED, Future, ProcessPoolExecutor, wait
 from dataclasses import dataclass
+from multiprocessing.managers import SyncManager
 from typing import Any, Protocol
 
 RAY_MISSING = "Ray is not installed: pip install 'advdrive[ray]' (or pip install 'ray[default]')"
@@ -97,6 +102,41 @@ def limit_threads() -> None:
     torch.set_num_threads(1)
 
 
+PR_SET_PDEATHSIG = 1  # <linux/prctl.h>
+
+
+def die_with_parent(parent_pid: int) -> None:
+    """Exit when the process ``parent_pid`` (this one's parent) dies, even by SIGKILL: an orphaned worker
+    would go on training, and the resume (rerun the command) would put a second trainer in its run folder.
+
+    On Linux the kernel sends SIGKILL (PR_SET_PDEATHSIG). It does so when the *thread* that started this
+    process exits: the pool and the manager are started from the thread that iterates ``LocalBackend.run``
+    (the driver's main thread), which lives as long as they do. Elsewhere a daemon thread polls the
+    parent every second."""
+    if not (sys.platform.startswith("linux") and _prctl_deathsig()):
+        threading.Thread(target=_poll_parent, args=(parent_pid,), name="die-with-parent", daemon=True).start()
+    if os.getppid() != parent_pid:  # the parent died before the death signal was armed
+        os._exit(1)
+
+
+def _prctl_deathsig() -> bool:
+    try:
+        return ctypes.CDLL(None).prctl(PR_SET_PDEATHSIG, signal.SIGKILL, 0, 0, 0) == 0
+    except (OSError, AttributeError):
+        return False
+
+
+def _poll_parent(parent_pid: int) -> None:
+    while os.getppid() == parent_pid:
+        time.sleep(1.0)
+    os._exit(1)
+
+
+def _init_worker(parent_pid: int) -> None:
+    die_with_parent(parent_pid)
+    limit_threads()
+
+
 def _failure_of(err: BaseException) -> JobFailure:
     return JobFailure(f"{type(err).__name__}: {err}", "".join(traceback.format_exception(err)), err)
 
@@ -124,10 +164,13 @@ class LocalBackend:
                 yield i, call_safely(fn, *args, *extra)
             return
         context = multiprocessing.get_context("spawn")
-        manager = context.Manager() if on_progress is not None else None
+        manager = None
+        if on_progress is not None:  # its server process, too, must not outlive a killed driver
+            manager = SyncManager(ctx=context)
+            manager.start(initializer=die_with_parent, initargs=(os.getpid(),))
         channel = manager.Queue() if manager is not None else None
         pool = ProcessPoolExecutor(max_workers=min(self.workers, len(jobs)), mp_context=context,
-                                   initializer=limit_threads)
+                                   initializer=_init_worker, initargs=(os.getpid(),))
         try:
             futures = {pool.submit(call_safely, fn, *args, *(() if channel is None else (QueueReport(channel, i),))): i
                        for i, args in enumerate(jobs)}
@@ -154,6 +197,7 @@ def _outcome(future: Future) -> Any:
         return _failure_of(err)
 
 
+# No die_with_parent for Ray: a local instance the driver started (ray.init) dies with it, workers included.
 class RayBackend:
     """Ray tasks of one CPU each, on the cluster at ``address`` (else ``RAY_ADDRESS``), else on a
     Ray instance started here with ``num_cpus`` CPUs. An already initialised Ray is used as it is."""

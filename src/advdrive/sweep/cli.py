@@ -7,8 +7,9 @@ import sys
 from pathlib import Path
 
 from .. import seeds
-from ..arguments import positive_int
+from ..arguments import int_in, positive_int, seed_count
 from ..files import check_writable
+from ..locks import folder_lock
 from .groups import DEFAULT_GROUP_SIZE
 
 DEFAULT_METHODS = "ours-p1,primitive,p1,p2,p3"
@@ -23,7 +24,7 @@ def register(subparsers) -> None:
                     "or failed ones. Writes SWEEP_DIR/summary.md (.csv, .json), robustness.png and "
                     "learning_curves.png. See docs/sweeps.md.")
     sw.add_argument("--methods", default=DEFAULT_METHODS, help=f"comma-separated (default {DEFAULT_METHODS})")
-    sw.add_argument("--seeds", type=positive_int, default=3, help="seeds 0..K-1 per method and scenario")
+    sw.add_argument("--seeds", type=seed_count, default=3, help="seeds 0..K-1 per method and scenario")
     sw.add_argument("--adversary-prob", default=DEFAULT_PROBS, metavar="P,P",
                     help=f"adversaries' per-step lane-change probabilities, a scenario each (default {DEFAULT_PROBS})")
     sw.add_argument("--episodes", type=positive_int, default=3000, help="training episodes per learning job")
@@ -34,7 +35,7 @@ def register(subparsers) -> None:
     sw.add_argument("--ray", action="store_true", help="run the jobs as Ray tasks (pip install 'advdrive[ray]')")
     sw.add_argument("--address", help="the Ray cluster to join (default: $RAY_ADDRESS, else a Ray instance started "
                     "here)")
-    sw.add_argument("--workers", type=positive_int,
+    sw.add_argument("--workers", type=int_in(1, 1024),
                     help="local processes at a time, or the CPUs of a Ray instance started here (default: the cores)")
     sw.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
                     help="override a ScenarioConfig field for every job (the adversary probability comes from "
@@ -43,7 +44,7 @@ def register(subparsers) -> None:
                     help="learner settings of every learning job: the paper's (default) or the tuned ones; --hp on top")
     sw.add_argument("--hp", action="append", default=[], metavar="KEY=VALUE",
                     help="override a DQNConfig field for every learning job, e.g. --hp batch_size=64")
-    sw.add_argument("--group-size", type=positive_int, default=DEFAULT_GROUP_SIZE,
+    sw.add_argument("--group-size", type=int_in(1, 1024), default=DEFAULT_GROUP_SIZE,
                     help="learning jobs that differ only by seed train stacked in one process, this many at most "
                     f"(default {DEFAULT_GROUP_SIZE}, from benchmarks/train_throughput.py)")
     sw.add_argument("--split", choices=list(seeds.HELD_OUT), default="test",
@@ -72,17 +73,18 @@ def cmd_sweep(args: argparse.Namespace) -> int:
     out = Path(args.out)
     check_writable(out, directory=True)
     finished = finished_jobs(out.resolve(), specs)  # refuses results of other settings before Ray starts
-    backend = make_backend(ray=args.ray, address=args.address, workers=args.workers)
-    try:
-        print(f"{len(specs)} jobs, {len(finished)} finished before; running the rest on {backend.describe()}",
-              file=sys.stderr)
-        report = run_sweep(specs, out, backend, progress=not args.no_progress, group_size=args.group_size)
-    except KeyboardInterrupt:
-        print("\nadvdrive: sweep interrupted; rerun the same command to resume", file=sys.stderr)
-        return 130
-    finally:
-        backend.close()
-    write_summary(out, specs)
+    with folder_lock(out, "sweep folder"):  # one driver per sweep folder, before anything starts
+        backend = make_backend(ray=args.ray, address=args.address, workers=args.workers)
+        try:
+            print(f"{len(specs)} jobs, {len(finished)} finished before; running the rest on {backend.describe()}",
+                  file=sys.stderr)
+            report = run_sweep(specs, out, backend, progress=not args.no_progress, group_size=args.group_size)
+        except KeyboardInterrupt:
+            print("\nadvdrive: sweep interrupted; rerun the same command to resume", file=sys.stderr)
+            return 130
+        finally:
+            backend.close()
+        write_summary(out, specs)
     print(f"{len(report.ran)} jobs ran, {len(report.skipped)} were finished before, {len(report.failed)} failed")
     for job_id, failure in report.failed.items():
         spec = next(s for s in specs if s.id == job_id)

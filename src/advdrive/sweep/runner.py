@@ -20,6 +20,7 @@ from pathlib import Path
 from typing import Any
 
 from ..files import write_text_atomic
+from ..locks import folder_lock
 from .backends import Backend, JobFailure, LocalBackend, TrainingProgress
 from .groups import DEFAULT_GROUP_SIZE, check_concurrent_memory, seed_groups
 from .jobs import JobSpec, group_key, run_group
@@ -91,10 +92,14 @@ def run_sweep(specs: Sequence[JobSpec], out_dir: str | Path, backend: Backend, *
     backend job (``job(spec_dicts, run_dirs, report)`` returns one result per spec); each result is
     still written, resumed and reported per job. ``run_dir`` places a learner's training run
     (default ``SWEEP_DIR/runs/<id>``)."""
+    out = Path(out_dir).resolve()  # absolute: workers (Ray) may start elsewhere
+    with folder_lock(out, "sweep folder"):  # one driver per sweep folder
+        return _run_sweep(specs, out, backend, job, progress, group_size, run_dir or (lambda spec: run_path(out, spec)))
+
+
+def _run_sweep(specs, out, backend, job, progress, group_size, run_dir) -> SweepReport:
     from tqdm.auto import tqdm
 
-    out = Path(out_dir).resolve()  # absolute: workers (Ray) may start elsewhere
-    run_dir = run_dir or (lambda spec: run_path(out, spec))
     finished = finished_jobs(out, specs)
     report = SweepReport(skipped=[s.id for s in specs if s.id in finished])
     todo = [s for s in specs if s.id not in finished]
