@@ -10,7 +10,7 @@ PACKAGE = Path(__file__).parent.parent / "src" / "advdrive"
 
 # lowest first; a module's layer is that of its longest matching prefix
 LAYERS = [
-    ("config", ["advdrive.config", "advdrive.settings", "advdrive.seeds", "advdrive.files",
+    ("config", ["advdrive.config", "advdrive.settings", "advdrive.seeds", "advdrive.files", "advdrive.locks",
                 "advdrive.arguments"]),
     ("sim", ["advdrive.sim"]),
     ("planners", ["advdrive.planners"]),

@@ -158,7 +158,8 @@ STACK_SMALL = dict(episodes=30, buffer_size=2_000, learning_starts=100, num_envs
 ])
 def test_a_learner_in_a_stack_trains_bit_for_bit_as_it_does_alone(tmp_path, agent, options):
     """Same log and the same weights to the last bit, alone or with two others (StackedParameter)."""
-    cfg = DQNConfig(agent=agent, seed=1, **STACK_SMALL, **options)
+    cfg = DQNConfig(agent=agent, seed=1, **{**STACK_SMALL, **({"episodes": 12} if agent == "ours-p3" else {})},
+                    **options)  # P3 plans for a while: fewer episodes
     alone = train(cfg, tmp_path / "alone", progress=False)
     logs = train_seeds([dataclasses.replace(cfg, seed=s) for s in (0, 1, 2)],
                        [tmp_path / f"seed{s}" for s in (0, 1, 2)], progress=False)

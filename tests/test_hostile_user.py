@@ -14,11 +14,14 @@ import sys
 import time
 from pathlib import Path
 
+import numpy as np
 import pytest
 
 from advdrive.agents import CheckpointError, DQNConfig, load_model, read_log, train
 from advdrive.agents.checkpoint import SELECTED_FILE, SELECTION_FILE, snapshots
 from advdrive.cli import main
+from advdrive.config import ScenarioConfig
+from advdrive.media.record import record
 from advdrive.selection import train_and_select
 
 SMALL = dict(episodes=12, buffer_size=1_000, learning_starts=50, num_envs=2)
@@ -126,9 +129,15 @@ def test_a_recording_that_fails_leaves_the_existing_video_as_it_was(tmp_path, ca
             main(["record", "--policy", "p1", "--out", str(out), "--fps", fps, "--set", "max_steps=40"])
         assert stop.value.code == 2
     capsys.readouterr()
-    assert main(["record", "--policy", "p1", "--out", str(out), "--every", "1", "--set", "max_steps=8000",
-                 "--episodes", "40"]) == 2  # too many frames for a GIF: refused part way
-    assert "would not fit in memory" in _one_error_line(capsys)
+
+    def failing(obs, infos, rng, calls=[]):  # noqa: B006  (counts its calls)
+        calls.append(1)
+        if len(calls) > 20:
+            raise RuntimeError("a policy that fails part way")
+        return np.ones(len(obs), dtype=np.int64)
+
+    with pytest.raises(RuntimeError, match="part way"):
+        record(failing, ScenarioConfig(max_steps=40), 3, out)
     assert out.read_bytes() == before and list(tmp_path.iterdir()) == [out]
 
 

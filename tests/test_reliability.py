@@ -22,10 +22,10 @@ def test_a_shortened_log_of_a_finished_run_is_restored_from_its_checkpoint(tmp_p
 
 
 def test_a_config_claiming_a_huge_network_is_refused_before_anything_is_built(tmp_path):
-    cfg = DQNConfig(hidden_sizes=(300_000,)).to_dict()
+    cfg = DQNConfig(hidden_sizes=(60_000,)).to_dict()
     save_file({"0.weight": torch.zeros(2, 2)}, str(tmp_path / MODEL_FILE),
               metadata={"format": MODEL_FORMAT, "config": json.dumps(cfg)})
-    with pytest.raises(CheckpointError, match=r"do not fit.*0.weight: file \(2, 2\), config \(300000, 500\)"):
+    with pytest.raises(CheckpointError, match=r"do not fit.*0.weight: file \(2, 2\), config \(60000, 500\)"):
         load_model(tmp_path)
 
 

@@ -18,6 +18,10 @@ for _id, _kwargs in ((ENV_ID, {}), (FLAT_ENV_ID, {"observation": "flat"})):
             entry_point="advdrive.env:AdversaryLaneChangeEnv",
             vector_entry_point="advdrive.vector:AdversaryLaneChangeVectorEnv",
             kwargs=_kwargs,
+            # Gymnasium's passive checker marks reset as checked before calling it, so an env whose first
+            # reset was refused (a bad option) fails every later step (gymnasium 1.4). The env passes
+            # gymnasium.utils.env_checker.check_env (tests/test_env_api.py), which stays available.
+            disable_env_checker=True,
         )
 
 __all__ = ["ENV_ID", "FLAT_ENV_ID", "PlacedVehicle", "ScenarioConfig", "Scene", "__version__"]

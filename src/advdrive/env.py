@@ -78,7 +78,11 @@ class AdversaryLaneChangeEnv(gym.Env):
         render_mode: str | None = None,
         vehicle_list: bool = True,
         observation: str = "grid",
+        **kwargs: Any,
     ):
+        if kwargs:
+            raise ValueError(f"unknown argument(s) {sorted(kwargs)}; allowed: config, render_mode, vehicle_list, "
+                             "observation")
         self.config = ScenarioConfig.coerce(config)
         # A per-instance copy: instances never share mutable metadata (the class attribute is
         # only there for gym.make's render-mode check).
@@ -97,8 +101,8 @@ class AdversaryLaneChangeEnv(gym.Env):
 
     # ---- Gymnasium API -------------------------------------------------------------------
     def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None):
-        super().reset(seed=seed)
-        scene = _scene_option(options)
+        scene = _scene_option(options)  # checked before anything changes
+        super().reset(seed=check_seed(seed))
         if seed is not None or not self._stream_seeded:
             self.sim.streams[0] = draw_stream_seed(self.np_random)
             self._stream_seeded = True
@@ -159,12 +163,27 @@ class AdversaryLaneChangeEnv(gym.Env):
         return (reward, code), info
 
 
+def check_seed(seed: Any) -> int | None:
+    """A reset seed: None or a non-negative integer, else a ValueError saying so."""
+    if seed is None:
+        return None
+    if isinstance(seed, (bool, np.bool_)) or not isinstance(seed, (int, np.integer)) or seed < 0:
+        raise ValueError(f"seed must be None or a non-negative integer, got {short_repr(seed)}")
+    return int(seed)
+
+
+def short_repr(value: Any, limit: int = 80) -> str:
+    """``repr`` on one line, cut at ``limit`` characters (an array may print over many lines)."""
+    text = " ".join(repr(value).split())
+    return text if len(text) <= limit else text[:limit - 3] + "..."
+
+
 def _check_action(action) -> int:
     """The action as an int, or a ValueError naming what is allowed."""
     if isinstance(action, np.ndarray) and action.shape == ():
         action = action.item()
     if isinstance(action, (bool, np.bool_)) or not isinstance(action, (int, np.integer)):
-        raise ValueError(f"action must be an integer in [0, {N_ACTIONS - 1}], got {action!r}")
+        raise ValueError(f"action must be an integer in [0, {N_ACTIONS - 1}], got {short_repr(action)}")
     if not 0 <= action < N_ACTIONS:
         raise ValueError(f"action must be in [0, {N_ACTIONS - 1}] "
                          f"(0 accelerate, 1 no action, 2 decelerate, 3 switch right), got {action}")
@@ -172,6 +191,8 @@ def _check_action(action) -> int:
 
 
 def _scene_option(options: dict[str, Any] | None) -> Scene | None:
+    if options is not None and not isinstance(options, dict):
+        raise ValueError(f"reset options must be a dict such as {{'scene': Scene(...)}}, got {short_repr(options)}")
     if not options:
         return None
     unknown = set(options) - set(RESET_OPTIONS)

@@ -16,7 +16,7 @@ from gymnasium.vector import AutoresetMode, VectorEnv
 from gymnasium.vector.utils import batch_space
 
 from .config import ScenarioConfig
-from .env import RENDER_MODES, _scene_option, observation_space
+from .env import RENDER_MODES, _scene_option, check_seed, observation_space, short_repr
 from .sim import OUTCOME_NAMES, TrafficBatch
 from .sim.batch import SimState
 from .sim.layout import (
@@ -88,13 +88,13 @@ class AdversaryLaneChangeVectorEnv(VectorEnv):
 
     def reset(self, *, seed: int | list[int | None] | None = None, options: dict[str, Any] | None = None):
         seeds = self._seed_list(seed)
+        scene = _scene_option(options)  # checked before anything changes
         if seed is not None:
             self._np_random, self._np_random_seed = seeding.np_random(seeds[0])
         for i, s in enumerate(seeds):
             if s is not None or not self._stream_seeded:
                 self.sim.streams[i] = draw_stream_seed(seeding.np_random(s)[0])
         self._stream_seeded = True
-        scene = _scene_option(options)
         res = self.sim.reset()
         if scene is not None:
             for i in range(self.num_envs):
@@ -160,9 +160,12 @@ class AdversaryLaneChangeVectorEnv(VectorEnv):
     def _seed_list(self, seed) -> list[int | None]:
         if seed is None:
             return [None] * self.num_envs
-        if isinstance(seed, (int, np.integer)):
-            return [int(seed) + i for i in range(self.num_envs)]
-        seeds = list(seed)
+        if isinstance(seed, (int, np.integer)) and not isinstance(seed, (bool, np.bool_)):
+            return [check_seed(int(seed) + i) for i in range(self.num_envs)]
+        if not isinstance(seed, (list, tuple, np.ndarray)):
+            raise ValueError(f"seed must be None, a non-negative integer or a list of num_envs={self.num_envs} "
+                             f"of them, got {short_repr(seed)}")
+        seeds = [check_seed(s) for s in seed]
         if len(seeds) != self.num_envs:
             raise ValueError(f"seed list has {len(seeds)} entries, expected num_envs={self.num_envs}")
         return seeds

@@ -110,8 +110,8 @@ def _positive_float(text: str) -> float:
         value = float(text)
     except ValueError:
         raise argparse.ArgumentTypeError(f"must be a number, got {text!r}") from None
-    if not (math.isfinite(value) and 0 < value <= 1000):  # nan passes a "<= 0" test
-        raise argparse.ArgumentTypeError(f"must be a frame rate in (0, 1000], got {text}")
+    if not (math.isfinite(value) and 0.1 <= value <= 1000):  # nan passes a "<= 0" test
+        raise argparse.ArgumentTypeError(f"must be a frame rate in [0.1, 1000] (GIF and MP4 go no slower), got {text}")
     return value
 
 

@@ -70,8 +70,8 @@ def record(policy: Policy, config: ScenarioConfig, episodes: int, out: str | Pat
     if every < 1:
         raise ValueError(f"--every must be >= 1, got {every}")
     fps = 1.0 / (config.dt_s * every) if fps is None else fps
-    if not (math.isfinite(fps) and fps > 0):
-        raise ValueError(f"--fps must be a positive number, got {fps}")
+    if not (math.isfinite(fps) and 0.1 <= fps <= 1000):
+        raise ValueError(f"--fps must be a frame rate in [0.1, 1000] (GIF and MP4 take no slower), got {fps}")
     path.parent.mkdir(parents=True, exist_ok=True)
     painter = Painter(config, height_px=height_px)
     result = Recording(path, 0, fps, every, (painter.viewer.height_px, painter.viewer.width_px, 3))

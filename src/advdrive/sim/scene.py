@@ -6,6 +6,7 @@ are absent for the whole episode (they never respawn), so the scene is all the t
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, field
 from typing import Literal
 
@@ -44,6 +45,23 @@ class Scene:
         def fail(what: str) -> None:
             raise ValueError(f"Scene: {what}")
 
+        def number(value) -> bool:
+            return isinstance(value, (int, float)) and not isinstance(value, bool) and math.isfinite(value)
+
+        if not isinstance(self.ego_lane, int) or isinstance(self.ego_lane, bool):
+            fail(f"ego_lane must be an integer lane, got {self.ego_lane!r}")
+        if not number(self.ego_speed_kmh):
+            fail(f"ego_speed_kmh must be a finite number, got {self.ego_speed_kmh!r}")
+        if not isinstance(self.others, (tuple, list)) or not all(isinstance(o, PlacedVehicle) for o in self.others):
+            fail(f"others must be a tuple of PlacedVehicle, got {self.others!r:.80}")
+        for i, o in enumerate(self.others):
+            bad = [name for name in ("dy_m", "speed_kmh") if not number(getattr(o, name))]
+            bad += [name for name in ("desired_speed_kmh",) if o.desired_speed_kmh is not None
+                    and not (number(o.desired_speed_kmh) and o.desired_speed_kmh >= 0)]
+            bad += [name for name in ("lane", "corridor", "target_lane") if getattr(o, name) is not None and
+                    (not isinstance(getattr(o, name), int) or isinstance(getattr(o, name), bool))]
+            if bad:
+                fail(f"others[{i}].{bad[0]} must be a finite number (lanes: an integer), got {getattr(o, bad[0])!r}")
         if not 0 <= self.ego_lane < cfg.n_lanes:
             fail(f"ego_lane must be in [0, {cfg.n_lanes - 1}], got {self.ego_lane}")
         if not 0 <= self.ego_speed_kmh <= cfg.speed_limit_kmh:
