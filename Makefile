@@ -17,7 +17,7 @@ run: $(STAMP)
 	$(BIN)/advdrive reproduce
 
 test: $(STAMP)
-	$(BIN)/python -m pytest -q
+	$(BIN)/python -m pytest -q -n 2
 
 lint: $(STAMP)
 	$(BIN)/ruff check .
