@@ -11,7 +11,7 @@ PACKAGE = Path(__file__).parent.parent / "src" / "advdrive"
 # lowest first; a module's layer is that of its longest matching prefix
 LAYERS = [
     ("config", ["advdrive.config", "advdrive.settings", "advdrive.seeds", "advdrive.files", "advdrive.locks",
-                "advdrive.arguments"]),
+                "advdrive.ledger", "advdrive.provenance", "advdrive.arguments"]),
     ("sim", ["advdrive.sim"]),
     ("planners", ["advdrive.planners"]),
     ("env, options", ["advdrive.env", "advdrive.vector", "advdrive.viewer", "advdrive.options", "advdrive.decisions",
@@ -19,7 +19,8 @@ LAYERS = [
     ("agents", ["advdrive.agents"]),
     ("evaluation", ["advdrive.evaluation"]),
     ("registry", ["advdrive.policies", "advdrive.selection"]),
-    ("experiment, sweep, media, human", ["advdrive.experiment", "advdrive.curves", "advdrive.sweep", "advdrive.media",
+    ("experiment, sweep, media, human", ["advdrive.experiment", "advdrive.claims", "advdrive.curves", "advdrive.sweep",
+                                         "advdrive.media",
                                          "advdrive.human", "advdrive.research"]),
     ("cli", ["advdrive.cli", "advdrive.sweep.cli", "advdrive.media.cli", "advdrive.human.cli",
              "advdrive.sweep.__main__"]),

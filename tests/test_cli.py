@@ -17,7 +17,7 @@ def test_simulate_prints_rates_and_writes_json(tmp_path, capsys):
     printed = capsys.readouterr().out
     assert "| collision |" in printed and "avg. speed km/h" in printed
     data = json.loads(out.read_text())
-    assert data["episodes"] == 40 and data["env_seeds"] == list(range(3, 11))
+    assert data["episodes"] == 40 and data["seed"] == 3 and data["per_episode"]["seed"] == list(range(3, 43))
     rates = data["rates"]
     assert sum(rates[o]["count"] for o in ("success", "collision", "safety", "timeout")) == 40
     assert data["config"]["n_adversaries"] == 7
@@ -29,9 +29,10 @@ def test_simulate_is_reproducible():
     assert a.per_episode == b.per_episode
 
 
-def test_episode_quotas_do_not_favour_short_episodes():
+def test_the_episodes_are_fixed_in_advance_so_short_ones_are_not_favoured():
+    """Episodes 0..N-1 (seeds seed + i), each once, however long each takes: not the first N to finish."""
     result = run_episodes(SCRIPTED_POLICIES["random"], 10, seed=0, num_envs=4, progress=False)
-    assert sorted(result.per_episode["env"]) == [0, 0, 0, 1, 1, 1, 2, 2, 3, 3]
+    assert result.per_episode["seed"] == list(range(10))
 
 
 def test_no_action_policy_on_an_empty_road_times_out():
@@ -61,7 +62,9 @@ def test_evaluate_planners_side_by_side(tmp_path, capsys):
     assert main(["evaluate", "--policy", "p1,p2", "--episodes", "12", "--num-envs", "6", "--out", str(out)]) == 0
     assert "| metric | p1 | p2 |" in capsys.readouterr().out
     data = json.loads(out.read_text())
-    assert set(data) == {"p1", "p2"} and data["p1"]["episodes"] == 12 and data["p1"]["env_seeds"][0] == 10_000
+    assert set(data) == {"p1", "p2"} and data["p1"]["episodes"] == 12
+    assert data["p1"]["split"] == "validation" and data["p1"]["seed"] == 2_000_000  # the test split is asked by name
+    assert data["p1"]["per_episode"]["seed"] == data["p2"]["per_episode"]["seed"]  # the same episodes
     assert (tmp_path / "planners.md").read_text().startswith("| metric | p1 | p2 |")
     assert main(["evaluate", "--policy", "p1,p7", "--episodes", "5"]) == 2
     assert "unknown policy 'p7'" in capsys.readouterr().err

@@ -265,15 +265,15 @@ def test_too_many_learners_for_memory_are_refused_before_any_config_is_written(t
 
 
 @pytest.mark.parametrize("argv, message", [
-    (["train", "--agent", "primitive", "--seeds", "0-40000", "--out", "{out}"], "seeds go up to 989"),
+    (["train", "--agent", "primitive", "--seeds", "0-40000", "--out", "{out}"], "seeds go up to 999"),
     (["train", "--agent", "primitive", "--seed", "18446744073709551616", "--out", "{out}"], "at most"),
-    (["train", "--agent", "primitive", "--seed", "990", "--out", "{out}"], r"seed must be in 0\.\.989"),
+    (["train", "--agent", "primitive", "--seed", "1000", "--out", "{out}"], r"seed must be in 0\.\.999"),
     (["train", "--agent", "primitive", "--out", "{out}", "--hp", "torch_threads=100000"], "torch_threads must be in"),
     (["train", "--agent", "primitive", "--out", "{out}", "--hp", "hidden_sizes=[1000000000]"], "hidden_sizes must"),
     (["train", "--agent", "primitive", "--out", "{out}", "--hp", "hidden_sizes=[60000,60000]"], "weights"),
     (["simulate", "--num-envs", "1000000000"], "at most 100,000"),
-    (["reproduce", "--seeds", "100000", "--out", "{out}", "--runs", "{out}"], "at most 990"),
-    (["sweep", "--seeds", "100000", "--out", "{out}"], "at most 990"),
+    (["reproduce", "--seeds", "100000", "--out", "{out}", "--runs", "{out}"], "at most 1,000"),
+    (["sweep", "--seeds", "100000", "--out", "{out}"], "at most 1,000"),
 ])
 def test_unbounded_inputs_are_refused_with_one_line(tmp_path, capsys, argv, message):
     argv = [a.replace("{out}", str(tmp_path / "out")) for a in argv]

@@ -19,7 +19,7 @@ import pytest
 from advdrive.agents import DQNConfig, read_log, train
 from advdrive.config import ScenarioConfig
 from advdrive.experiment import Budget
-from advdrive.stats import bootstrap_ci, describe, iqm
+from advdrive.stats import describe, iqm, mean_interval
 from advdrive.sweep import LocalBackend, make_backend, make_specs, run_group, run_sweep, write_summary
 from advdrive.sweep.cli import register
 from advdrive.sweep.reproduce import reproduce
@@ -101,7 +101,7 @@ def test_result_files_hold_the_test_episodes_and_curves(local_sweep):
         result = json.loads(result_path(out, spec).read_text())
         assert result["spec"] == spec.to_dict() and result["id"] == spec.id
         ev = result["evaluation"]
-        assert len(ev["per_episode"]["outcome"]) == 8 and ev["seed"] == 10_000 + 1000 * spec.seed
+        assert len(ev["per_episode"]["outcome"]) == 8 and ev["seed"] == 10_000  # every seed meets the same episodes
         assert ev["config"]["adversary_lane_change_prob"] == spec.adversary_prob
         if spec.learns:
             assert [c["episodes"] for c in result["curve"]] == [10, 20]
@@ -140,7 +140,8 @@ def test_killed_sweep_reruns_only_unfinished_jobs(local_sweep, tmp_path):
     specs = [s for s in ref_specs if s.adversary_prob == 0.02]  # ours-p1 seeds 0, 1, then p1 seeds 0, 1
     first, second = specs[0], specs[1]
     cmd = [sys.executable, "-m", "advdrive.sweep", "--methods", "ours-p1,p1", "--seeds", "2", "--adversary-prob",
-           "0.02", *CLI_TINY, "--workers", "1", "--group-size", "1", "--no-progress", "--out", str(tmp_path)]
+           "0.02", *CLI_TINY, "--workers", "1", "--group-size", "1", "--no-progress", "--split", "test",
+           "--out", str(tmp_path)]
     proc = subprocess.Popen(cmd, start_new_session=True, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE)
     deadline = time.monotonic() + 120
     # kill once the first job is done and the second has checkpointed part of its training
@@ -169,7 +170,7 @@ def test_killed_sweep_reruns_only_unfinished_jobs(local_sweep, tmp_path):
     parser = argparse.ArgumentParser()
     register(parser.add_subparsers())
     args = parser.parse_args(["sweep", "--methods", "ours-p1,p1", "--seeds", "2", "--adversary-prob", "0.02",
-                              *CLI_TINY, "--no-progress", "--out", str(tmp_path)])
+                              *CLI_TINY, "--no-progress", "--split", "test", "--out", str(tmp_path)])
     assert args.func(args) == 0
     assert "| ours-p1 | 0.02 | 2 |" in (tmp_path / "summary.md").read_text()
 
@@ -231,17 +232,10 @@ def test_iqm_hand_computed():
     assert iqm([8, 1, 7, 2, 6, 3, 5, 4]) == pytest.approx(4.5)  # n = 8: drop 2 each end: mean of 3, 4, 5, 6
 
 
-def test_bootstrap_ci_hand_computed():
-    # Means of 4 draws from {0.1, 0.2, 0.3, 0.4}: P(0.1) = 1/256, P(0.125) = 4/256, P(0.15) = 10/256, so
-    # the cumulative probability passes 2.5% inside the atom at 0.15 (1.95% -> 5.86%); by symmetry the
-    # 97.5th percentile is 0.35.
-    assert bootstrap_ci([0.1, 0.2, 0.3, 0.4]) == pytest.approx((0.15, 0.35))
-    # Means of 3 draws from {0, 0, 1}: P(mean = 0) = 8/27 > 2.5% and P(mean = 1) = 1/27 = 3.7% > 2.5%.
-    assert bootstrap_ci([0, 0, 1]) == pytest.approx((0.0, 1.0))
-    assert bootstrap_ci([3.0]) == (3.0, 3.0)  # one seed: the point
-    assert bootstrap_ci([2.0, 2.0, 2.0], iqm) == (2.0, 2.0)
-    low, high = bootstrap_ci([0, 1, 2, 3, 100], iqm)
-    assert 0 <= low <= 2.0 <= high <= 100
+def test_the_t_interval_hand_computed():
+    # mean 0.25, sample sd 0.1291, sem 0.06455, t(0.975, 3) = 3.1824: 0.25 -/+ 0.2054
+    assert mean_interval([0.1, 0.2, 0.3, 0.4]) == pytest.approx((0.0446, 0.4554), abs=1e-4)
+    assert mean_interval([2.0, 2.0, 2.0]) == (2.0, 2.0)
     d = describe([0.1, 0.2, 0.3, 0.4])
     assert (d["n"], d["mean"], d["iqm"]) == (4, pytest.approx(0.25), pytest.approx(0.25))
 

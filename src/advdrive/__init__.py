@@ -7,9 +7,8 @@ import gymnasium as gym
 
 from .config import ScenarioConfig
 from .env import ENV_ID, FLAT_ENV_ID
+from .provenance import VERSION as __version__
 from .sim import PlacedVehicle, Scene
-
-__version__ = "0.1.0"
 
 for _id, _kwargs in ((ENV_ID, {}), (FLAT_ENV_ID, {"observation": "flat"})):
     if _id not in gym.registry:

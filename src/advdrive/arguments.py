@@ -6,7 +6,7 @@ import argparse
 from collections import Counter
 from collections.abc import Callable
 
-from .seeds import MAX_SEED
+from .seeds import HELD_OUT, MAX_SEED, first_seed, split_of
 
 LARGEST = 10**9  # above this no count (episodes, envs, seeds) is meant: a typo, refused before it overflows
 
@@ -48,6 +48,25 @@ def env_count(text: str) -> int:
 def seed_count(text: str) -> int:
     """A number of training seeds 0..K-1: at most MAX_SEED + 1 (:mod:`advdrive.seeds`)."""
     return _int_in(text, 1, MAX_SEED + 1, "positive")
+
+
+def add_split(parser: argparse.ArgumentParser, what: str = "episodes") -> None:
+    """``--split validation|test`` (validation unless the test split is asked for by name) and ``--seed``."""
+    parser.add_argument("--split", choices=list(HELD_OUT), default="validation",
+                        help=f"the held-out {what}: validation (the default, for looking and choosing) or test (the "
+                        "final tables; a trained agent's run notes each reading in its test-reads.jsonl)")
+    parser.add_argument("--seed", type=non_negative_int, default=None,
+                        help="env seed of episode 0 (default: the split's first; episode i runs from seed + i)")
+
+
+def episode_seed(args: argparse.Namespace) -> int:
+    """The env seed of episode 0 from ``--split`` and ``--seed``; a seed outside the split is refused."""
+    if args.seed is None:
+        return first_seed(args.split)
+    if split_of(args.seed) not in (args.split, None):
+        raise ValueError(f"--seed {args.seed} is a seed of the {split_of(args.seed)} split, not of --split "
+                         f"{args.split}; pick one")
+    return args.seed
 
 
 def seed_list(text: str) -> list[int]:

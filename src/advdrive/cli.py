@@ -8,7 +8,16 @@ import sys
 import time
 from pathlib import Path
 
-from .arguments import env_count, int_in, non_negative_int, positive_int, seed_count, seed_list
+from .arguments import (
+    add_split,
+    env_count,
+    episode_seed,
+    int_in,
+    non_negative_int,
+    positive_int,
+    seed_count,
+    seed_list,
+)
 from .config import ScenarioConfig
 from .files import check_writable, write_text_atomic
 from .locks import folder_lock
@@ -31,8 +40,8 @@ def cmd_simulate(args: argparse.Namespace) -> int:
     seconds = time.perf_counter() - started
     steps = sum(result.per_episode["length"])
     print(format_table([result]))
-    print(f"\n{result.episodes} episodes, {steps:,} counted steps in {seconds:.1f} s, seeds "
-          f"{args.seed}..{args.seed + result.num_envs - 1}")
+    print(f"\n{result.episodes} episodes, {steps:,} counted steps in {seconds:.1f} s; episode i from env seed "
+          f"{args.seed} + i")
     if args.out:
         write_json_atomic(Path(args.out), result.to_dict())
         print(f"wrote {args.out}")
@@ -61,10 +70,12 @@ def cmd_evaluate(args: argparse.Namespace) -> int:
     config = agent_scenario(trained.scenario, args.set, args.checkpoint) if trained else \
         ScenarioConfig.from_overrides(args.set)
     policies = {name: resolve(name, config, args.checkpoint) for name in names}  # fail before any run
-    results = [run_episodes(policy, args.episodes, seed=args.seed, num_envs=args.num_envs, config=config,
+    seed = episode_seed(args)
+    results = [run_episodes(policy, args.episodes, seed=seed, num_envs=args.num_envs, config=config,
                             policy_name=name) for name, policy in policies.items()]
     print(format_table(results))
-    print(f"\n{args.episodes} test episodes each, env seeds {args.seed}..{args.seed + results[0].num_envs - 1}")
+    print(f"\n{args.episodes} {args.split} episodes each, the same for every policy: episode i from env seed "
+          f"{seed} + i")
     if args.out:
         data = results[0].to_dict() if len(results) == 1 else {r.policy: r.to_dict() for r in results}
         if trained is not None:  # what the agent was trained on, beside what it was tested on ("config")
@@ -144,9 +155,17 @@ def cmd_reproduce(args: argparse.Namespace) -> int:
     return 0
 
 
+def cmd_claims(args: argparse.Namespace) -> int:
+    from .claims import claims, markdown
+
+    found = claims(args.results)
+    print(markdown(found))
+    print(f"wrote {args.results}/claims.md and claims.json")
+    return 0
+
+
 def build_parser() -> argparse.ArgumentParser:
     from .policies import SCRIPTED_POLICIES, names
-    from .seeds import TEST
 
     parser = _Parser(prog="advdrive", description=__doc__)
     sub = parser.add_subparsers(dest="command", required=True)
@@ -164,8 +183,7 @@ def build_parser() -> argparse.ArgumentParser:
     ev.add_argument("--policy", required=True,
                     help=f"one or more, comma-separated, of {', '.join(names())}")
     ev.add_argument("--episodes", type=positive_int, default=1000)
-    ev.add_argument("--seed", type=non_negative_int, default=TEST.base,
-                    help="first env seed (test seeds, apart from training's)")
+    add_split(ev)
     ev.add_argument("--num-envs", type=env_count, default=64)
     ev.add_argument("--set", action="append", default=[], metavar="KEY=VALUE", help="override a ScenarioConfig field")
     ev.add_argument("--out", help="write the results (rates, intervals, config, seeds, per-episode) as JSON")
@@ -209,6 +227,11 @@ def build_parser() -> argparse.ArgumentParser:
     rp.add_argument("--human", default="results/human/sessions.jsonl", help="recorded human sessions, if any")
     rp.add_argument("--set", action="append", default=[], metavar="KEY=VALUE", help="override a ScenarioConfig field")
     rp.set_defaults(func=cmd_reproduce)
+
+    cl = sub.add_parser("claims", help="test the paper's claims on a reproduce output folder: each claim, the "
+                        "comparison, the test, its p-value, the verdict (claims.md, claims.json)")
+    cl.add_argument("results", metavar="RESULTS_DIR", help="where reproduce wrote table1.json (e.g. results/full)")
+    cl.set_defaults(func=cmd_claims)
 
     from .human.cli import register as register_human
 

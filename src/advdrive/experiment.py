@@ -18,7 +18,7 @@ from .evaluation import EvaluationResult
 from .files import save_figure_atomic
 from .planners import PLANNERS
 from .policies import methods
-from .stats import pooled
+from .stats import format_mean, pooled
 
 # Table 1 of the paper: collision %, success %, average speed (km/h)
 PAPER_TABLE1: dict[str, tuple[float, float, float]] = {
@@ -71,10 +71,13 @@ def table1_markdown(table: dict[str, Any]) -> str:
     def cell(x: dict) -> str:
         return f"{x['rate']:.1f} [{x['low']:.1f}, {x['high']:.1f}]"
 
+    reads = table.get("test_reads", {})
+    read_note = (f" The test split of each run has been read {min(reads.values())}-{max(reads.values())} time(s), "
+                 "this table included (its test-reads.jsonl)." if reads else "")
     lines = [f"Table 1 ({table['budget']} budget: {table.get('seeds', 1)} training seed(s) per agent, "
-             f"{table['train_episodes']:,} training episodes each, "
-             f"{table['test_episodes']:,} test episodes per method and seed, test seeds from {table['test_seed']}). "
-             "Ours: value [95% interval] over all test episodes of all seeds; paper in parentheses.", "",
+             f"{table['train_episodes']:,} training episodes each, the same {table['test_episodes']:,} test episodes "
+             f"for every method and seed (episode i from env seed {table['test_seed']:,} + i)). "
+             f"Ours: value [95% interval] over all test episodes of all seeds; paper in parentheses.{read_note}", "",
              "| method | collision % | success % | avg. speed km/h | safety breaking % | timeout % "
              "| test episodes | chosen actions |",
              "|---|---|---|---|---|---|---:|---|"]
@@ -91,14 +94,14 @@ def table1_markdown(table: dict[str, Any]) -> str:
                      f"| {cell(row['safety'])} | {cell(row['timeout'])} | {row['episodes']:,} | {shares} |")
     seeded = {m: r for m, r in table["methods"].items() if "over_seeds" in r and r["seeds"] > 1}
     if seeded:
-        lines += ["", "Over training seeds: mean [95% bootstrap interval over seeds] (IQM); one value per seed, "
-                  "each from its own test episodes.", "",
+        lines += ["", "Over training seeds: mean [95% Student t interval over seeds] (IQM); one value per seed, "
+                  "each over the same test episodes (paired).", "",
                   "| method | seeds | collision % | success % | safety breaking % | avg. speed km/h |",
                   "|---|---:|---|---|---|---|"]
         for method, row in seeded.items():
             stats = row["over_seeds"]
-            cells = " | ".join(f"{stats[k]['mean']:.1f} [{stats[k]['mean_low']:.1f}, {stats[k]['mean_high']:.1f}] "
-                               f"({stats[k]['iqm']:.1f})" for k in ("collision", "success", "safety", "speed"))
+            cells = " | ".join(f"{format_mean(stats[k])} ({stats[k]['iqm']:.1f})"
+                               for k in ("collision", "success", "safety", "speed"))
             lines.append(f"| {method} | {row['seeds']} | {cells} |")
     return "\n".join(lines) + "\n"
 

@@ -6,15 +6,16 @@ split ever sees an episode of another:
 ==========  ==========================  ========================================================
 split       env seeds                   who uses them
 ==========  ==========================  ========================================================
-test        10,000 .. 999,999           final tables only (``reproduce``, ``sweep``, ``evaluate``)
+test        10,000 .. 999,999           final tables only (asked for by name: ``--split test``)
 training    1,000,000 .. 1,999,999      the envs a learner trains in
-validation  2,000,000 .. 2,999,999      choosing settings (``sweep --split validation``, ablations)
+validation  2,000,000 .. 2,999,999      choosing settings, diagnosis (the default of every command)
 selection   3,000,000 .. 3,999,999      checkpoint selection (:mod:`advdrive.selection`)
 ==========  ==========================  ========================================================
 
-Within a split, training seed ``s`` (of a sweep or of ``train``) owns a block: its training envs
-are ``1,000,000 + s * num_envs + i``; its held-out episodes start at ``base + 1000 s``. The
-guards below keep every block inside its split for every allowed seed and ``num_envs``.
+**Paired episodes.** Episode ``i`` of a held-out split (test, validation, selection) starts from
+env seed ``base + i``, whatever the batch it runs in and whichever method drives it: every method
+and every training seed meets exactly the same episodes, so they can be compared episode by
+episode. Training seed ``s`` trains in envs ``1,000,000 + s * num_envs + i``.
 """
 
 from __future__ import annotations
@@ -25,7 +26,7 @@ from dataclasses import dataclass
 @dataclass(frozen=True)
 class Split:
     name: str
-    base: int  # the first env seed of the split
+    base: int  # the first env seed of the split: episode 0's
     size: int  # env seeds in the split
 
     @property
@@ -35,17 +36,23 @@ class Split:
     def __contains__(self, seed: int) -> bool:
         return self.base <= seed < self.end
 
+    def episode_seeds(self, episodes: int) -> range:
+        """The env seeds of episodes 0 .. ``episodes`` - 1 of the split."""
+        if not 0 <= episodes <= self.size:
+            raise ValueError(f"the {self.name} split holds {self.size:,} episodes, {episodes:,} asked for")
+        return range(self.base, self.base + episodes)
+
 
 TEST = Split("test", 10_000, 990_000)
 TRAINING = Split("training", 1_000_000, 1_000_000)
 VALIDATION = Split("validation", 2_000_000, 1_000_000)
 SELECTION = Split("selection", 3_000_000, 1_000_000)
 SPLITS = {s.name: s for s in (TEST, TRAINING, VALIDATION, SELECTION)}
-HELD_OUT = ("test", "validation")  # what a sweep may test on
+HELD_OUT = ("validation", "test")  # what a sweep or an evaluation runs on (validation unless test is asked for)
 
-BLOCK = 1_000  # held-out env seeds per training seed: seed s starts at base + 1000 s
-MAX_SEED = (TEST.size // BLOCK) - 1  # 989: the last seed whose test block stays below the training seeds
-MAX_BLOCK_ENVS = 64  # held-out episodes of a block are spread over at most this many envs (seeds base + i)
+MAX_TRAINING_ENVS = 1000  # DQNConfig.num_envs at most
+MAX_SEED = TRAINING.size // MAX_TRAINING_ENVS - 1  # 999: the last seed whose training envs stay in their split
+EVAL_ENVS = 64  # envs stepped together for held-out episodes (which episodes they are does not depend on it)
 
 assert all(a.end <= b.base for a, b in zip(sorted(SPLITS.values(), key=lambda s: s.base),
                                            sorted(SPLITS.values(), key=lambda s: s.base)[1:], strict=False))
@@ -59,22 +66,20 @@ def training_env_seeds(seed: int, num_envs: int) -> list[int]:
 
 
 def check_training_seed(seed: int, num_envs: int) -> None:
-    """Refuse a seed whose training envs, or whose held-out blocks, would leave their split."""
+    """Refuse a seed whose training envs would leave their split."""
     if not 0 <= seed <= MAX_SEED:
-        raise ValueError(f"seed must be in 0..{MAX_SEED} (each seed's training, validation, selection and test "
-                         f"seeds stay inside their own ranges; docs/evaluation.md), got {seed}")
+        raise ValueError(f"seed must be in 0..{MAX_SEED} (each seed's training envs stay inside the training "
+                         f"seeds; docs/evaluation.md), got {seed}")
     if (seed + 1) * num_envs > TRAINING.size:
         raise ValueError(f"seed {seed} with num_envs={num_envs} would train on env seeds past "
                          f"{TRAINING.end - 1:,}, into the validation seeds; lower num_envs or the seed")
 
 
-def block_seed(split: str, seed: int) -> int:
-    """The first env seed of training seed ``seed``'s block of held-out episodes in ``split``."""
+def first_seed(split: str) -> int:
+    """The env seed of episode 0 of a held-out split."""
     if split not in SPLITS or split == "training":
         raise ValueError(f"split must be one of {[s for s in SPLITS if s != 'training']}, got {split!r}")
-    if not 0 <= seed <= MAX_SEED:
-        raise ValueError(f"seed must be in 0..{MAX_SEED}, got {seed}")
-    return SPLITS[split].base + BLOCK * seed
+    return SPLITS[split].base
 
 
 def split_of(env_seed: int) -> str | None:

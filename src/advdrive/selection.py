@@ -4,7 +4,10 @@ keep the one that drives best on the **selection seeds**, never on the test seed
 A DQN's greedy policy moves a lot between nearby checkpoints (docs/learning.md), so the last
 weights are one draw among many; picking among snapshots on held-out episodes is the usual
 remedy (Mnih et al. 2015 kept the best evaluated network). The score is success % minus
-collision %, each on ``select_episodes`` episodes; ties go to the later snapshot. The chosen
+collision %, each on the same ``select_episodes`` episodes of the selection split (episode i from
+env seed 3,000,000 + i, the same for every snapshot and every training seed); ties go to the later
+snapshot. Every candidate of every run of a stack is scored in one pass, their networks stacked on
+one batched env (:func:`advdrive.evaluation.run_episodes_together`). The chosen
 weights are copied to ``RUN_DIR/selected.safetensors``, which ``evaluate --checkpoint RUN_DIR``,
 ``reproduce`` and ``sweep`` then use; ``RUN_DIR/selection.json`` holds every candidate's figures.
 """
@@ -20,14 +23,16 @@ from typing import Any
 from . import seeds
 from .agents import DQNConfig, GreedyAgent, checkpoint, train_seeds
 from .agents.runs import check_runs
-from .evaluation import run_episodes
+from .evaluation import run_episodes_together
 from .files import write_file_atomic, write_text_atomic
-from .locks import folder_lock, folder_locks
+from .locks import folder_locks
+
+CANDIDATES_PER_PASS = 48  # networks scored on one batched env at a time (48 x 64 envs: about 0.6 GB)
 
 
 def selection_seed(cfg: DQNConfig) -> int:
-    """The first env seed of the run's selection episodes (:mod:`advdrive.seeds`)."""
-    return seeds.block_seed("selection", cfg.seed)
+    """The env seed of selection episode 0 (:mod:`advdrive.seeds`): the same for every run."""
+    return seeds.SELECTION.base
 
 
 def candidates(run_dir: Path, cfg: DQNConfig) -> list[tuple[int, Path]]:
@@ -39,13 +44,22 @@ def candidates(run_dir: Path, cfg: DQNConfig) -> list[tuple[int, Path]]:
 
 
 def select_checkpoint(run_dir: str | Path, cfg: DQNConfig) -> dict[str, Any]:
-    """Score every candidate of a finished run on the selection seeds and keep the best. Resumes: a
-    selection that is whole (``selection.json`` of this run, ``selected.safetensors`` the very
-    candidate it names) is left as it is; a garbled, truncated or foreign one is made again."""
-    run_dir = Path(run_dir)
-    with folder_lock(run_dir, "run folder"):
-        done = finished_selection(run_dir, cfg)
-        return done if done is not None else _select(run_dir, cfg)
+    """:func:`select_checkpoints` of one run."""
+    return select_checkpoints([cfg], [run_dir])[0]
+
+
+def select_checkpoints(cfgs: Sequence[DQNConfig], run_dirs: Sequence[str | Path]) -> list[dict[str, Any]]:
+    """Score every candidate of every finished run (runs of one config but the seed) on the selection
+    episodes and keep each run's best. Resumes: a selection that is whole (``selection.json`` of this
+    run, ``selected.safetensors`` the very candidate it names) is left as it is; a garbled, truncated
+    or foreign one is made again."""
+    run_dirs = [Path(d) for d in run_dirs]
+    with folder_locks(run_dirs):
+        done = [finished_selection(d, c) for d, c in zip(run_dirs, cfgs, strict=True)]
+        todo = [k for k, summary in enumerate(done) if summary is None]
+        for k, summary in zip(todo, _select([cfgs[k] for k in todo], [run_dirs[k] for k in todo]), strict=True):
+            done[k] = summary
+    return done
 
 
 def finished_selection(run_dir: Path, cfg: DQNConfig) -> dict[str, Any] | None:
@@ -62,25 +76,41 @@ def finished_selection(run_dir: Path, cfg: DQNConfig) -> dict[str, Any] | None:
     return summary if whole and not checkpoint.config_diff(config, cfg.to_dict()) else None
 
 
-def _select(run_dir: Path, cfg: DQNConfig) -> dict[str, Any]:
-    rows = []
-    for episodes, path in candidates(run_dir, cfg):
-        agent = GreedyAgent.from_checkpoint(path, expect_agent=cfg.agent)
-        if checkpoint.config_diff(agent.cfg.to_dict(), cfg.to_dict()):
-            raise checkpoint.CheckpointError(f"{path} was written by another run than {run_dir}'s; remove it and "
-                                             "rerun the training command")
-        result = run_episodes(agent, cfg.select_episodes, seed=selection_seed(cfg),
-                              num_envs=min(seeds.MAX_BLOCK_ENVS, cfg.select_episodes), config=cfg.scenario,
-                              policy_name=cfg.agent, progress=False)
-        collision, success = (100 * result.rates[k].rate for k in ("collision", "success"))
-        rows.append({"episodes": episodes, "file": str(path.relative_to(run_dir)), "collision_pct": collision,
-                     "success_pct": success, "score": success - collision})
-    best = max(rows, key=lambda r: (r["score"], r["episodes"]))
-    write_file_atomic(run_dir / checkpoint.SELECTED_FILE, lambda tmp: shutil.copyfile(run_dir / best["file"], tmp))
-    summary = {"selected": best, "candidates": rows, "seed": selection_seed(cfg),
-               "episodes_each": cfg.select_episodes, "score": "success % - collision %"}
-    write_text_atomic(run_dir / checkpoint.SELECTION_FILE, json.dumps(summary, indent=2))  # last: marks it done
-    return summary
+def _select(cfgs: list[DQNConfig], run_dirs: list[Path]) -> list[dict[str, Any]]:
+    if not cfgs:
+        return []
+    entries = [(k, episodes, path) for k, (cfg, d) in enumerate(zip(cfgs, run_dirs, strict=True))
+               for episodes, path in candidates(d, cfg)]
+    scores: list[dict[str, float]] = []
+    for start in range(0, len(entries), CANDIDATES_PER_PASS):
+        chunk = entries[start:start + CANDIDATES_PER_PASS]
+        agents = [_candidate(path, cfgs[k], run_dirs[k]) for k, _, path in chunk]
+        cfg = cfgs[0]
+        results = run_episodes_together(agents, cfg.select_episodes, seed=selection_seed(cfg),
+                                        num_envs=min(seeds.EVAL_ENVS, cfg.select_episodes), config=cfg.scenario,
+                                        progress=False)
+        scores += [{key: 100 * r.rates[key].rate for key in ("collision", "success")} for r in results]
+    summaries = []
+    for k, (cfg, run_dir) in enumerate(zip(cfgs, run_dirs, strict=True)):
+        rows = [{"episodes": episodes, "file": str(path.relative_to(run_dir)), "collision_pct": score["collision"],
+                 "success_pct": score["success"], "score": score["success"] - score["collision"]}
+                for (j, episodes, path), score in zip(entries, scores, strict=True) if j == k]
+        best = max(rows, key=lambda r: (r["score"], r["episodes"]))
+        write_file_atomic(run_dir / checkpoint.SELECTED_FILE,
+                          lambda tmp, best=best, run_dir=run_dir: shutil.copyfile(run_dir / best["file"], tmp))
+        summary = {"selected": best, "candidates": rows, "seed": selection_seed(cfg), "split": "selection",
+                   "episodes_each": cfg.select_episodes, "score": "success % - collision %"}
+        write_text_atomic(run_dir / checkpoint.SELECTION_FILE, json.dumps(summary, indent=2))  # last: marks it done
+        summaries.append(summary)
+    return summaries
+
+
+def _candidate(path: Path, cfg: DQNConfig, run_dir: Path) -> GreedyAgent:
+    agent = GreedyAgent.from_checkpoint(path, expect_agent=cfg.agent)
+    if checkpoint.config_diff(agent.cfg.to_dict(), cfg.to_dict()):
+        raise checkpoint.CheckpointError(f"{path} was written by another run than {run_dir}'s; remove it and rerun "
+                                         "the training command")
+    return agent
 
 
 def train_and_select(cfgs: Sequence[DQNConfig], run_dirs: Sequence[str | Path], *, progress: bool = True,
@@ -89,7 +119,6 @@ def train_and_select(cfgs: Sequence[DQNConfig], run_dirs: Sequence[str | Path], 
     under the run folders' locks."""
     with folder_locks(check_runs(cfgs, run_dirs)):  # refused before the locks create anything
         logs = train_seeds(cfgs, run_dirs, progress=progress, on_progress=on_progress)
-        for cfg, run_dir in zip(cfgs, run_dirs, strict=True):
-            if cfg.snapshot_every:
-                select_checkpoint(run_dir, cfg)
+        if cfgs[0].snapshot_every:  # learners of a stack share their settings
+            select_checkpoints(cfgs, run_dirs)
     return logs

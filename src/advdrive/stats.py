@@ -1,29 +1,38 @@
-"""Every statistic the package reports, in one place (Table 1, sweep summaries, ablations, claims).
+"""Every statistic the package reports, in one place (Table 1, sweep summaries, ablations, claims),
+from the field's libraries: SciPy for intervals and tests, rliable (Agarwal et al., 2021; the
+``stats`` extra) for the interquartile mean, probability of improvement and performance profiles.
 
 - :class:`Rate`: a proportion of episodes with its 95% Wilson score interval;
-- over seeds, as rliable (Agarwal et al., 2021) recommends for few runs: the mean and the
-  interquartile mean (IQM), each with a 95% percentile bootstrap confidence interval over seeds
-  (:func:`describe`);
+- over training seeds (one value per seed): the mean with its Student t interval, which covers at its
+  nominal 95% for normal data at any number of seeds (a percentile bootstrap over 3 seeds is just
+  [min, max], over 5 it covers about 83%: ``tests/test_stats.py``), and the IQM with a percentile
+  bootstrap (for reading; the claims rest on the tests);
+- a comparison is a difference, its interval and a named test's p-value: :func:`compare_over_seeds`
+  (Welch's t-test, and a permutation test beside it), :func:`compare_paired` (the same episodes for
+  both: per seed the difference over shared episodes, then a t-test over seeds; and an exact McNemar
+  test over all the pairs);
 - a policy's figures from its test results: per seed (:func:`seed_metrics`), over seeds
   (:func:`over_seeds`) and pooled over every episode of every seed (:func:`pooled`).
 
-The bootstrap draws from a fixed RNG seed, so a summary is a pure function of the per-seed values:
-rerunning it never moves an interval.
+Resampling draws from a fixed seed, so a summary is a pure function of its inputs.
 """
 
 from __future__ import annotations
 
 import math
-from collections.abc import Callable, Sequence
+import warnings
+from collections.abc import Sequence
 from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
+from scipy import stats as st
 
 from .sim.layout import OUTCOME_NAMES
 
 OUTCOMES = tuple(name for name in OUTCOME_NAMES if name is not None)
 METRICS = (*OUTCOMES, "speed")  # a policy's figures: outcome rates in %, and the mean speed in km/h
+PERCENT = (0.0, 100.0)  # what a rate in % can be (its intervals are clipped to it)
 
 CONFIDENCE = 0.95
 RESAMPLES = 10_000
@@ -49,57 +58,114 @@ class Rate:
         return cls(p, max(0.0, centre - half), min(1.0, centre + half), count, n)
 
 
-# A statistic maps an array to its value along ``axis`` (the bootstrap passes a (resamples, n) array).
-Statistic = Callable[..., Any]
-
-
-def mean(values: np.ndarray, axis: int = -1) -> np.ndarray:
-    return np.mean(values, axis=axis)
-
-
 def iqm(values: np.ndarray | Sequence[float], axis: int = -1) -> np.ndarray | float:
-    """Interquartile mean: drop ``floor(n / 4)`` values at each end, average the rest.
-
-    This is rliable's ``aggregate_iqm``, i.e. ``scipy.stats.trim_mean(x, proportiontocut=0.25)``,
-    which trims whole values only (so n = 1..3 gives the plain mean, n = 5 the mean of the middle 3)."""
-    x = np.sort(np.asarray(values, dtype=float), axis=axis)
-    n = x.shape[axis]
-    cut = int(0.25 * n)
-    middle = np.take(x, np.arange(cut, n - cut), axis=axis)
-    out = np.mean(middle, axis=axis)
+    """Interquartile mean (rliable's ``aggregate_iqm``): ``scipy.stats.trim_mean(x, 0.25)``, which trims
+    whole values only (n = 1..3 gives the plain mean, n = 5 the mean of the middle 3)."""
+    out = st.trim_mean(np.asarray(values, dtype=float), 0.25, axis=axis)
     return float(out) if np.ndim(out) == 0 else out
 
 
-def bootstrap_ci(values: Sequence[float] | np.ndarray, statistic: Statistic = mean, *, confidence: float = CONFIDENCE,
-                 resamples: int = RESAMPLES, seed: int = BOOTSTRAP_SEED) -> tuple[float, float]:
-    """Percentile bootstrap interval of ``statistic`` over the values (one per seed).
-
-    Draws ``resamples`` samples of n values with replacement, takes the statistic of each, and returns
-    the (1 - confidence) / 2 and (1 + confidence) / 2 percentiles (numpy's linear interpolation).
-    One value, or all values equal, gives the point itself."""
+def mean_interval(values: Sequence[float], confidence: float = CONFIDENCE) -> tuple[float, float]:
+    """Student t interval of the mean over seeds (nan below two values; a point when all are equal)."""
     x = np.asarray(values, dtype=float)
-    if x.size == 0:
+    if x.size < 2:
         return math.nan, math.nan
     if np.all(x == x[0]):
         return float(x[0]), float(x[0])
-    rng = np.random.default_rng(seed)  # the same draws for every call with the same n: order-independent
-    draws = statistic(x[rng.integers(0, x.size, size=(resamples, x.size))], axis=1)
-    tail = 100 * (1 - confidence) / 2
-    low, high = np.percentile(draws, [tail, 100 - tail])
+    low, high = st.t.interval(confidence, x.size - 1, loc=x.mean(), scale=st.sem(x))
     return float(low), float(high)
 
 
-def describe(values: Sequence[float]) -> dict[str, Any]:
-    """Mean and IQM over seeds, each with its bootstrap interval, and the values themselves."""
+def iqm_interval(values: Sequence[float], confidence: float = CONFIDENCE) -> tuple[float, float]:
+    """Percentile bootstrap of the IQM over seeds (``scipy.stats.bootstrap``): for reading only, as it
+    under-covers at a few seeds."""
+    x = np.asarray(values, dtype=float)
+    if x.size < 2 or np.all(x == x[0]):
+        return (float(x[0]), float(x[0])) if x.size else (math.nan, math.nan)
+    res = st.bootstrap((x,), iqm, confidence_level=confidence, n_resamples=RESAMPLES, method="percentile",
+                       random_state=np.random.default_rng(BOOTSTRAP_SEED), vectorized=True)
+    return float(res.confidence_interval.low), float(res.confidence_interval.high)
+
+
+def describe(values: Sequence[float], bounds: tuple[float, float] | None = None) -> dict[str, Any]:
+    """Mean over seeds with its Student t interval, the IQM with its bootstrap interval, the values;
+    ``bounds`` clips the intervals to what the metric can be (a rate: 0 to 100)."""
     x = [float(v) for v in values]
     if not x:
         nan = math.nan
         return {"n": 0, "mean": nan, "mean_low": nan, "mean_high": nan, "iqm": nan, "iqm_low": nan,
                 "iqm_high": nan, "per_seed": []}
-    mean_low, mean_high = bootstrap_ci(x, mean)
-    iqm_low, iqm_high = bootstrap_ci(x, iqm)
+    lo, hi = bounds or (-math.inf, math.inf)
+    mean_low, mean_high = (_bounded(v, lo, hi) for v in mean_interval(x))
+    iqm_low, iqm_high = (_bounded(v, lo, hi) for v in iqm_interval(x))
     return {"n": len(x), "mean": float(np.mean(x)), "mean_low": mean_low, "mean_high": mean_high,
             "iqm": float(iqm(x)), "iqm_low": iqm_low, "iqm_high": iqm_high, "per_seed": x}
+
+
+def _bounded(value: float, lo: float, hi: float) -> float | None:
+    """Clipped to the metric's range; None where there is no interval (one seed), which JSON can hold."""
+    return None if math.isnan(value) else float(np.clip(value, lo, hi))
+
+
+def format_mean(d: dict[str, Any], digits: int = 1) -> str:
+    """``"12.3 [10.1, 14.5]"`` (mean [95% t interval over seeds]), or the mean alone for one seed."""
+    if d["n"] == 0:
+        return "—"
+    if d["mean_low"] is None:
+        return f"{d['mean']:.{digits}f}"
+    return f"{d['mean']:.{digits}f} [{d['mean_low']:.{digits}f}, {d['mean_high']:.{digits}f}]"
+
+
+# ---- comparisons: a difference, its interval, a named test and its p-value -----------------------
+def compare_over_seeds(a: Sequence[float], b: Sequence[float]) -> dict[str, Any]:
+    """``mean(a) - mean(b)`` over independent training seeds: Welch's t interval and two-sided p-value,
+    and a permutation test's p-value beside it (no normality assumed)."""
+    x, y = np.asarray(a, dtype=float), np.asarray(b, dtype=float)
+    out = {"difference": float(x.mean() - y.mean()), "n": [int(x.size), int(y.size)],
+           "test": "Welch's t-test over training seeds (two-sided)"}
+    if x.size < 2 or y.size < 2 or (np.all(x == x[0]) and np.all(y == y[0])):
+        return {**out, "low": math.nan, "high": math.nan, "p": math.nan, "p_permutation": math.nan}
+    welch = st.ttest_ind(x, y, equal_var=False)
+    interval = welch.confidence_interval(CONFIDENCE)
+    permutation = st.permutation_test((x, y), lambda u, v, axis: np.mean(u, axis) - np.mean(v, axis),
+                                      n_resamples=RESAMPLES, vectorized=True,
+                                      random_state=np.random.default_rng(BOOTSTRAP_SEED))
+    return {**out, "low": float(interval.low), "high": float(interval.high), "p": float(welch.pvalue),
+            "p_permutation": float(permutation.pvalue)}
+
+
+def mcnemar(a: Sequence[bool], b: Sequence[bool]) -> dict[str, Any]:
+    """Exact McNemar test on paired outcomes (the same episodes): a binomial test on the discordant pairs."""
+    x, y = np.asarray(a, dtype=bool), np.asarray(b, dtype=bool)
+    only_a, only_b = int(np.sum(x & ~y)), int(np.sum(~x & y))
+    p = st.binomtest(only_a, only_a + only_b, 0.5).pvalue if only_a + only_b else 1.0
+    return {"pairs": int(x.size), "only_a": only_a, "only_b": only_b, "p": float(p),
+            "test": "exact McNemar test on the shared episodes (two-sided)"}
+
+
+def compare_paired(a_by_seed: Sequence[Sequence[bool]], b_by_seed: Sequence[Sequence[bool]]) -> dict[str, Any]:
+    """``rate(a) - rate(b)`` in % where both drove the same episodes, seed by seed (``b`` may be one run,
+    a planner's, that every seed of ``a`` is set against). Per seed the difference over the shared
+    episodes; over seeds its mean, Student t interval and one-sample t-test (the headline: it holds for
+    new training seeds); and the exact McNemar test over all the pairs (the episodes' own evidence)."""
+    a = [np.asarray(s, dtype=bool) for s in a_by_seed]
+    b = [np.asarray(s, dtype=bool) for s in b_by_seed]
+    b = b * len(a) if len(b) == 1 else b
+    if len(a) != len(b) or any(x.shape != y.shape for x, y in zip(a, b, strict=True)):
+        raise ValueError("paired comparisons need the same episodes on both sides")
+    per_seed = [100.0 * (x.mean() - y.mean()) for x, y in zip(a, b, strict=True)]
+    low, high = mean_interval(per_seed)
+    with warnings.catch_warnings():  # nearly equal differences: scipy warns of precision, the p-value is right
+        warnings.simplefilter("ignore", RuntimeWarning)
+        p = st.ttest_1samp(per_seed, 0.0).pvalue if len(per_seed) > 1 and np.ptp(per_seed) > 0 else math.nan
+    return {"difference": float(np.mean(per_seed)), "low": low, "high": high, "p": float(p), "per_seed": per_seed,
+            "test": "paired over the shared episodes, t-test over training seeds (two-sided)",
+            "mcnemar": mcnemar(np.concatenate(a), np.concatenate(b))}
+
+
+def probability_of_improvement(a: Sequence[float], b: Sequence[float]) -> float:
+    """P(a seed of ``a`` scores above a seed of ``b``), ties counting half (rliable's, Agarwal et al. 2021)."""
+    return float(st.mannwhitneyu(a, b).statistic / (len(a) * len(b)))
 
 
 # ---- a policy's figures from its test results (EvaluationResult.to_dict() of each seed) --------------
@@ -111,10 +177,10 @@ def seed_metrics(evaluation: dict[str, Any]) -> dict[str, float]:
 
 
 def over_seeds(evaluations: Sequence[dict[str, Any]]) -> dict[str, dict[str, Any]]:
-    """Each metric per seed, with its mean and IQM over seeds and their bootstrap intervals: the
+    """Each metric per seed, with its mean (Student t interval) and IQM over seeds: the
     spread between training runs, which pooling episodes hides."""
     per_seed = [seed_metrics(e) for e in evaluations]
-    return {m: describe([v[m] for v in per_seed]) for m in METRICS}
+    return {m: describe([v[m] for v in per_seed], None if m == "speed" else PERCENT) for m in METRICS}
 
 
 def pooled(evaluations: Sequence[dict[str, Any]]) -> dict[str, Any]:

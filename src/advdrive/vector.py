@@ -122,6 +122,12 @@ class AdversaryLaneChangeVectorEnv(VectorEnv):
         res = self.sim.observe()
         return res.obs.reshape(self.observation_space.shape), self._infos(res)
 
+    def seed_next_episodes(self, rows: np.ndarray, seeds) -> None:
+        """The next episode of each env ``rows[j]`` starts from env seed ``seeds[j]``, as a single env
+        reset with that seed would (its autoreset draws its traffic from that seed's stream)."""
+        for row, seed in zip(np.asarray(rows).tolist(), seeds, strict=True):
+            self.sim.streams[row] = draw_stream_seed(seeding.np_random(check_seed(seed))[0])
+
     @property
     def autoresetting(self) -> np.ndarray:
         """(num_envs,) bool: the envs whose next step is their autoreset (NEXT_STEP mode: reward 0,

@@ -19,7 +19,7 @@ from ..planners import make_planner
 from ..sim.layout import ACTION_NAMES
 from . import checkpoint as files
 from .config import DQNConfig
-from .networks import network_shapes, q_network
+from .networks import StackedQ, network_shapes, q_network
 
 
 def make_env(cfg: DQNConfig, num_envs: int | None = None):
@@ -66,10 +66,19 @@ class GreedyAgent:
     """The greedy policy of a trained agent: ``agent(obs, infos, rng)`` -> the actions with the highest
     Q-value (option indices included), for the env :meth:`wrap_env` makes of a batched env, which
     resolves options and holds decisions exactly as in training. ``last_chosen`` holds the last
-    choices and ``last_q`` the Q-values behind them."""
+    choices and ``last_q`` the Q-values behind them.
 
-    def __init__(self, q_net: torch.nn.Module, cfg: DQNConfig):
-        self.q_net, self.cfg = q_net, cfg
+    Its network is evaluated as a stack of one (:class:`~advdrive.agents.networks.StackedQ`), and
+    agents of one config stack into one policy over their blocks of envs (:meth:`stacked_with`); a
+    network's numbers do not depend on the stack, so an agent acts the same alone or stacked."""
+
+    def __init__(self, q_nets: nn.Module | list[nn.Module], cfg: DQNConfig, names: list[str] | None = None,
+                 run_dirs: list[Path | None] | None = None):
+        q_nets = q_nets if isinstance(q_nets, list) else [q_nets]
+        self.q_net, self.cfg = q_nets[0], cfg
+        self.run_dirs = run_dirs or [None] * len(q_nets)  # the training run of each network (its test ledger)
+        self.q_nets, self.stack = q_nets, StackedQ.from_networks(q_nets)
+        self.names = names or [cfg.agent] * len(q_nets)
         self.action_names = list(ACTION_NAMES) + list(cfg.planners)
         self.last_chosen = np.zeros(0, dtype=np.int64)
         self.last_q = np.zeros((0, cfg.n_actions), dtype=np.float32)
@@ -79,15 +88,38 @@ class GreedyAgent:
         net, cfg = load_model(checkpoint)
         if expect_agent is not None and cfg.agent != expect_agent:
             raise ValueError(f"{checkpoint} holds a {cfg.agent!r} agent, not {expect_agent!r}")
-        return cls(net, cfg)
+        return cls(net, cfg, run_dirs=[files.run_dir_of(checkpoint)])
+
+    @property
+    def name(self) -> str:
+        return self.names[0]
+
+    @property
+    def settings(self) -> dict:
+        """The agent's DQNConfig, recorded with its test results."""
+        return self.cfg.to_dict()
+
+    def acts_like(self, other: GreedyAgent) -> bool:
+        """Same wrappers and network shape: the two can share one batched env."""
+        a, b = self.cfg.to_dict(), other.cfg.to_dict()
+        return {k: v for k, v in a.items() if k != "seed"} == {k: v for k, v in b.items() if k != "seed"}
+
+    def stacked_with(self, others: list[GreedyAgent]) -> GreedyAgent:
+        """One policy over the blocks of envs of this agent and ``others`` (one network each)."""
+        bad = [o for o in others if not self.acts_like(o) or len(o.q_nets) != 1]
+        if bad or len(self.q_nets) != 1:
+            raise ValueError("agents evaluated together must share their config (apart from the seed)")
+        return GreedyAgent([self.q_net, *(o.q_net for o in others)], self.cfg,
+                           [self.name, *(o.name for o in others)], [*self.run_dirs, *(o.run_dirs[0] for o in others)])
 
     def wrap_env(self, env):
         return wrap_env(env, self.cfg)
 
     def q_values(self, obs: np.ndarray) -> np.ndarray:
-        flat = np.ascontiguousarray(obs, dtype=np.float32).reshape(len(obs), -1)
+        """(rows, actions) Q-values; with several networks the rows are their blocks, in order."""
+        flat = np.ascontiguousarray(obs, dtype=np.float32).reshape(len(self.q_nets), len(obs) // len(self.q_nets), -1)
         with torch.inference_mode():
-            return self.q_net(torch.from_numpy(flat)).numpy()
+            return self.stack(torch.from_numpy(flat)).reshape(len(obs), -1).numpy()
 
     def __call__(self, obs: np.ndarray, infos: dict, rng: np.random.Generator | None = None) -> np.ndarray:
         self.last_q = self.q_values(obs)

@@ -93,6 +93,18 @@ def resolve_model_file(checkpoint: str | Path) -> Path:
                           f"or a {MODEL_FILE} file)")
 
 
+def run_dir_of(checkpoint: str | Path) -> Path | None:
+    """The run directory a model comes from: the directory itself, or the run a model file lies in
+    (``RUN/selected.safetensors``, ``RUN/checkpoint/model.safetensors``, ``RUN/snapshots/...``)."""
+    path = Path(checkpoint)
+    if path.is_dir():
+        return path
+    folder = path.parent
+    if folder.name in ("checkpoint", "checkpoint.old", SNAPSHOTS):
+        folder = folder.parent
+    return folder if (folder / "config.json").is_file() else None
+
+
 def read_model(checkpoint: str | Path) -> tuple[dict[str, torch.Tensor], dict[str, Any], Path]:
     """The Q-network's tensors and the config dict stored with them, and the file they came from. A
     run directory's selected model must be that run's (the same config as its last checkpoint)."""

@@ -10,9 +10,8 @@ import argparse
 import math
 from pathlib import Path
 
-from ..arguments import env_count, int_in, non_negative_int, positive_int
+from ..arguments import add_split, env_count, episode_seed, int_in, positive_int
 from ..config import ScenarioConfig
-from ..seeds import TEST
 from ..sim.layout import ACTION_NAMES
 
 DEFAULT_RUNS = Path("runs/full")  # where `advdrive reproduce --full` leaves the agents (seed 0)
@@ -58,10 +57,18 @@ def cmd_record(args: argparse.Namespace) -> int:
     from .record import describe, record
 
     policy, config = load_policy(args.policy, args.checkpoint, args.set)
-    rec = record(policy, config, args.episodes, args.out, seed=args.seed, every=args.every, fps=args.fps,
+    seed = episode_seed(args)
+    rec = record(policy, config, args.episodes, args.out, seed=seed, every=args.every, fps=args.fps,
                  height_px=args.height, at=args.at)
+    _note_test_read(policy, args.episodes, seed, "record")
     print(describe(rec))
     return 0
+
+
+def _note_test_read(policy, episodes: int, seed: int, what: str) -> None:
+    from ..evaluation import note_test_reads
+
+    note_test_reads([policy], episodes, seed, what)
 
 
 def cmd_success_moments(args: argparse.Namespace) -> int:
@@ -77,8 +84,10 @@ def cmd_success_moments(args: argparse.Namespace) -> int:
         checkpoint = str(default)
     kinds = tuple(k.strip() for k in args.kinds.split(",") if k.strip()) if args.kinds else KINDS
     policy, config = load_policy(args.policy, checkpoint, args.set)
-    search = search_moments(policy, config, args.episodes, seed=args.seed, num_envs=args.num_envs,
+    seed = episode_seed(args)
+    search = search_moments(policy, config, args.episodes, seed=seed, num_envs=args.num_envs,
                             per_kind=args.per_kind, kinds=kinds)
+    _note_test_read(policy, args.episodes, seed, "figures success-moments")
     print(search.report())
     names = list(getattr(policy, "action_names", ACTION_NAMES))
     written = write_strips(search, config, names, Path(args.out))
@@ -94,8 +103,10 @@ def cmd_explain(args: argparse.Namespace) -> int:
     from .explain import explain
 
     agent, config = load_agent(args.checkpoint, args.set)
-    result = explain(agent, config, args.out, episodes=args.episodes, seed=args.seed, num_envs=args.num_envs,
+    seed = episode_seed(args)
+    result = explain(agent, config, args.out, episodes=args.episodes, seed=seed, num_envs=args.num_envs,
                      moments=args.moments)
+    _note_test_read(agent, args.episodes, seed, "explain")
     print("\n".join(result.printed))
     if result.trust is None:
         print(f"{agent.cfg.agent} has no planner option: no trust-planner plot")
@@ -130,7 +141,7 @@ def register(subparsers) -> None:
     rec.add_argument("--episodes", type=positive_int, default=1)
     rec.add_argument("--out", required=True, metavar="FILE.mp4|FILE.gif|FILE.png",
                      help="video, or one still frame (.png) of the first episode")
-    rec.add_argument("--seed", type=non_negative_int, default=TEST.base, help="env seed (default: the first test seed)")
+    add_split(rec)
     rec.add_argument("--every", type=positive_int, help="keep every K-th step (default 1 for mp4, 5 for gif)")
     rec.add_argument("--fps", type=_positive_float, help="frame rate (default: real time, 1 / (0.016 s * every))")
     rec.add_argument("--height", type=int_in(240, 4320), default=720, help="frame height in pixels (even, >= 240)")
@@ -146,7 +157,7 @@ def register(subparsers) -> None:
     sm.add_argument("--checkpoint", metavar="RUN_DIR",
                     help=f"the agent's training run (default for agents: {DEFAULT_RUNS}/POLICY-seed0)")
     sm.add_argument("--episodes", type=positive_int, default=200, help="episodes to search")
-    sm.add_argument("--seed", type=non_negative_int, default=TEST.base, help="first env seed (default: the test seeds)")
+    add_split(sm)
     sm.add_argument("--num-envs", type=env_count, default=8)
     sm.add_argument("--per-kind", type=positive_int, default=1, help="strips to draw per kind of moment")
     sm.add_argument("--kinds", help="comma-separated subset of merge-between,pass,adversary-gap")
@@ -159,7 +170,7 @@ def register(subparsers) -> None:
     ex.add_argument("--checkpoint", required=True, metavar="RUN_DIR")
     ex.add_argument("--out", required=True, metavar="DIR")
     ex.add_argument("--episodes", type=positive_int, default=100, help="episodes to run")
-    ex.add_argument("--seed", type=non_negative_int, default=TEST.base, help="first env seed (default: the test seeds)")
+    add_split(ex)
     ex.add_argument("--num-envs", type=env_count, default=8)
     ex.add_argument("--moments", type=positive_int, default=4, help="sampled moments to draw")
     _add_set(ex)

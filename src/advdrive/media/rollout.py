@@ -19,6 +19,7 @@ import numpy as np
 from ..config import ScenarioConfig
 from ..decisions import step_watching
 from ..env import ENV_ID
+from ..evaluation import EpisodeSchedule
 from ..sim import Scene, TrafficBatch
 from ..viewer import TopDownViewer
 
@@ -36,7 +37,7 @@ class Trace:
 
     env: int  # index in the batch; the env was reset with seed ``seed``
     seed: int
-    episode: int  # episodes this env finished before this one
+    episode: int  # its index among the run's episodes: it ran from env seed ``seed``, the run's first + episode
     outcome: str | None
     ego: dict[str, np.ndarray]  # EGO_FIELDS, each (T,)
     others: dict[str, np.ndarray]  # OTHER_FIELDS, each (T, n_others)
@@ -97,9 +98,10 @@ def run_traces(policy: Policy, config: ScenarioConfig, episodes: int, *, seed: i
                scene: Scene | None = None, snapshots: bool = True, parallel: bool = False) -> Iterator[Trace]:
     """Yield ``episodes`` finished episodes of ``policy``, in the order they end.
 
-    Env i is reset with seed ``seed + i`` and then runs its episodes back to back (NEXT_STEP
-    autoreset), so a trace is named by (seed, episode). ``scene`` starts the first episode of every
-    env from a hand-built scene; later episodes are random. A trained agent acts in its own env
+    Episode i runs from env seed ``seed + i`` (paired episodes, :mod:`advdrive.seeds`: any policy meets
+    the same ones), envs taking the next episode as they finish one, so a trace is named by its
+    episode and seed. ``scene`` starts the first episode of every env from a hand-built scene; later
+    episodes are random. A trained agent acts in its own env
     (``policy.wrap_env``: options, decision interval), and the trace holds every simulator step of
     it, with the Q-values of each state. ``snapshots=False`` skips the copies of the simulator
     state (nothing can be drawn, but long searches need less memory). The batch is stepped serially
@@ -114,14 +116,16 @@ def run_traces(policy: Policy, config: ScenarioConfig, episodes: int, *, seed: i
         env = policy.wrap_env(env)
     rng = np.random.default_rng(seed)
     try:
-        obs, infos = env.reset(seed=seed, options={"scene": scene} if scene is not None else None)
-        recorder = _Recorder(policy, env, seed, snapshots)
+        schedule = EpisodeSchedule(1, num_envs, episodes, seed)
+        obs, infos = env.reset(seed=schedule.first_seeds(), options={"scene": scene} if scene is not None else None)
+        recorder = _Recorder(policy, env, schedule, snapshots)
         recorder.start(infos)
         yielded = 0
         while yielded < episodes:
             actions = np.asarray(policy(obs, infos, rng), dtype=np.int64)
             recorder.decide(obs, actions)
             obs, _, _, _, infos = step_watching(env, actions, recorder.record)
+            schedule.start_next(env.unwrapped)
             while recorder.done and yielded < episodes:
                 yielded += 1
                 yield recorder.done.pop(0)
@@ -132,11 +136,9 @@ def run_traces(policy: Policy, config: ScenarioConfig, episodes: int, *, seed: i
 class _Recorder:
     """Builds every env's trace from the simulator steps of each decision (a ``step_watching`` watch)."""
 
-    def __init__(self, policy: Policy, env, seed: int, snapshots: bool):
-        self.policy, self.base, self.seed, self.snapshots = policy, env.unwrapped, seed, snapshots
-        n = self.base.num_envs
-        self.builders = [_Builder(i, seed + i, 0) for i in range(n)]
-        self.finished = np.zeros(n, dtype=np.int64)
+    def __init__(self, policy: Policy, env, schedule: EpisodeSchedule, snapshots: bool):
+        self.policy, self.base, self.schedule, self.snapshots = policy, env.unwrapped, schedule, snapshots
+        self.builders = [_Builder(i, schedule.seed + max(e, 0), max(e, 0)) for i, e in enumerate(schedule.running)]
         self.done: list[Trace] = []
 
     def start(self, infos: dict) -> None:
@@ -158,10 +160,11 @@ class _Recorder:
             self.builders[i].add_decision(int(executed[i]), int(self.chosen[i]), None if q is None else q[i].copy())
         started = self.restarting if self.first else np.zeros_like(counted)
         for i in np.nonzero(started)[0]:
-            self.builders[i] = _Builder(int(i), self.seed + int(i), int(self.finished[i]))
+            episode = max(int(self.schedule.running[i]), 0)
+            self.builders[i] = _Builder(int(i), self.schedule.seed + episode, episode)
         _add_states(self.builders, infos, self.base.sim, self.snapshots, np.nonzero(counted | started)[0])
-        for i in np.nonzero((terminated | truncated) & counted)[0]:
-            self.finished[i] += 1
+        for i in np.nonzero((terminated | truncated) & counted & self.schedule.running_any)[0]:
+            self.schedule.finish(int(i))
             self.done.append(self.builders[i].finish(str(infos["outcome"][i])))
         self.before, self.first = obs.copy(), False
 

@@ -10,7 +10,7 @@ import json
 from pathlib import Path
 
 from ..config import ScenarioConfig
-from ..stats import describe
+from ..stats import PERCENT, describe, format_mean
 
 # arm -> DQNConfig overrides; "baseline" is the paper's preset
 ARMS: dict[str, dict] = {
@@ -83,7 +83,7 @@ def summarise(runs: Path, arms: list[str]) -> dict:
             row = {"arm": arm, "hp": ARMS[arm], "method": method, "adversary_prob": prob, "seeds": len(ev),
                    "train_episodes": results[0]["spec"]["train_episodes"]}
             for metric in METRICS:
-                row[metric] = describe([100 * e["rates"][metric]["rate"] for e in ev])
+                row[metric] = describe([100 * e["rates"][metric]["rate"] for e in ev], PERCENT)
             row["decisions_per_episode"] = describe([e["mean_length_steps"] / interval for e in ev])
             rows.append(row)
     return {"split": "validation", "rows": rows}
@@ -92,13 +92,13 @@ def summarise(runs: Path, arms: list[str]) -> dict:
 def markdown(summary: dict, episodes: int, test_episodes: int) -> str:
     lines = [f"# Learner ablation (validation seeds; {episodes:,} training episodes, {test_episodes} validation "
              "episodes per seed)", "",
-             "Mean over training seeds [95% bootstrap interval over seeds]. Made by `scripts/learner_ablation.py`; "
+             "Mean over training seeds [95% Student t interval over seeds]. Made by `scripts/learner_ablation.py`; "
              "read in docs/learning.md.", "",
              "| arm | method | p | seeds | collision % | success % | safety breaking % | decisions / episode |",
              "|---|---|---:|---:|---|---|---|---:|"]
     for r in summary["rows"]:
         def cell(d):
-            return f"{d['mean']:.1f} [{d['mean_low']:.1f}, {d['mean_high']:.1f}]"
+            return format_mean(d)
         lines.append(f"| {r['arm']} | {r['method']} | {r['adversary_prob']:g} | {r['seeds']} | {cell(r['collision'])} "
                      f"| {cell(r['success'])} | {cell(r['safety'])} | {r['decisions_per_episode']['mean']:.0f} |")
     return "\n".join(lines) + "\n"

@@ -23,7 +23,7 @@ import numpy as np
 from ..config import MPS_TO_KMH, ScenarioConfig
 from ..decisions import step_watching
 from ..env import ENV_ID
-from ..evaluation import Policy
+from ..evaluation import EpisodeSchedule, Policy, note_test_reads
 from ..sim import Scene
 
 EVENTS = ("collision", "safety")
@@ -61,7 +61,7 @@ def cause(ego_switching: bool, ego_speed_mps: float, v: dict) -> str:
 
 def classify(policy: Policy, config: ScenarioConfig, episodes: int, seed: int, num_envs: int = 64,
              scene: Scene | None = None) -> dict:
-    """Run ``episodes`` greedy episodes from env seeds ``seed + i`` (the first of each env from
+    """Run ``episodes`` greedy episodes, episode i from env seed ``seed + i`` (the first of each env from
     ``scene`` when given; an agent in its own env, as :func:`advdrive.evaluation.run_episodes` runs it)
     and classify every collision and safety breaking; returns the outcome counts, the causes as
     shares of episodes, and every event, with the vehicle met as it was one simulator step before."""
@@ -69,15 +69,15 @@ def classify(policy: Policy, config: ScenarioConfig, episodes: int, seed: int, n
     if hasattr(policy, "wrap_env"):
         env = policy.wrap_env(env)
     rng = np.random.default_rng(seed)
-    obs, infos = env.reset(seed=seed, options=None if scene is None else {"scene": scene})
+    schedule = EpisodeSchedule(1, num_envs, episodes, seed)  # episode i from env seed seed + i
+    obs, infos = env.reset(seed=schedule.first_seeds(), options=None if scene is None else {"scene": scene})
     events, outcomes = [], Counter()
     state = {"done": 0, "previous": infos}
 
     def watch(_obs, rewards, term, trunc, step_infos, counted):
         previous = state["previous"]
-        for i in np.nonzero((term | trunc) & counted)[0]:
-            if state["done"] >= episodes:
-                break
+        for i in np.nonzero((term | trunc) & counted & schedule.running_any)[0]:
+            schedule.finish(int(i))
             state["done"] += 1
             outcome = str(step_infos["outcome"][i])
             outcomes[outcome] += 1
@@ -87,7 +87,9 @@ def classify(policy: Policy, config: ScenarioConfig, episodes: int, seed: int, n
 
     while state["done"] < episodes:
         obs, _, _, _, infos = step_watching(env, policy(obs, infos, rng), watch)
+        schedule.start_next(env.unwrapped)
     env.close()
+    note_test_reads([policy], episodes, seed, "collision causes")
     done = state["done"]
     table = Counter((e["outcome"], e["cause"]) for e in events)
     return {"episodes": done, "outcomes": dict(outcomes),

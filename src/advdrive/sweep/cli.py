@@ -47,9 +47,10 @@ def register(subparsers) -> None:
     sw.add_argument("--group-size", type=int_in(1, 1024), default=DEFAULT_GROUP_SIZE,
                     help="learning jobs that differ only by seed train stacked in one process, this many at most "
                     f"(default {DEFAULT_GROUP_SIZE}, from benchmarks/train_throughput.py)")
-    sw.add_argument("--split", choices=list(seeds.HELD_OUT), default="test",
-                    help="held-out env seeds to test on: test (final tables), or validation (for choosing settings: "
-                    f"seeds {seeds.VALIDATION.base:,} + {seeds.BLOCK} s + i)")
+    sw.add_argument("--split", choices=list(seeds.HELD_OUT), default="validation",
+                    help="held-out episodes to test on: validation (for choosing settings: "
+                    f"episode i from env seed {seeds.VALIDATION.base:,} + i; the default) or test (final tables: "
+                    f"{seeds.TEST.base:,} + i, each reading noted in the runs' test ledgers)")
     sw.add_argument("--no-progress", action="store_true", help="no progress bar")
     sw.set_defaults(func=cmd_sweep)
 

@@ -48,8 +48,7 @@ class JobSpec:
     scenario: dict[str, Any] = field(default_factory=dict)
     dqn: dict[str, Any] = field(default_factory=dict)
     curve_block: int = 50  # training episodes per point of the learning curve
-    split: str = "test"  # which held-out env seeds the job is tested on: "test", or "validation" for tuning
-    shared_episodes: bool = False  # True: every seed tests on the split's first episodes (reproduce), else its own
+    split: str = "test"  # the held-out episodes the job is tested on: "validation" for tuning, "test" for tables
 
     @property
     def id(self) -> str:
@@ -65,8 +64,8 @@ class JobSpec:
 
     @property
     def test_seed(self) -> int:
-        """The first env seed of the job's test episodes (:mod:`advdrive.seeds`)."""
-        return seeds.block_seed(self.split, 0 if self.shared_episodes else self.seed)
+        """The env seed of the job's episode 0: the same for every method and seed (:mod:`advdrive.seeds`)."""
+        return seeds.first_seed(self.split)
 
     def scenario_config(self) -> ScenarioConfig:
         return ScenarioConfig.from_dict({**self.scenario, "adversary_lane_change_prob": self.adversary_prob})
@@ -77,13 +76,11 @@ class JobSpec:
 
     def to_dict(self) -> dict[str, Any]:
         """JSON-normal (tuples become lists), so a spec read back from a result file compares equal.
-        The default split (and episodes) are left out, so results written before they existed stay valid; the
+        The default split is left out, so results written before splits existed stay valid; the
         scenario has every field (a field added later compares at its default)."""
         d = json.loads(json.dumps(asdict(self)))
         if d["split"] == "test":
             del d["split"]
-        if not d["shared_episodes"]:
-            del d["shared_episodes"]
         if d["scenario"]:
             d["scenario"] = json.loads(json.dumps(ScenarioConfig.from_dict(d["scenario"]).to_dict()))
         return d
@@ -95,7 +92,7 @@ class JobSpec:
 
 def make_specs(methods: list[str], train_seeds: list[int], adversary_probs: list[float], *, train_episodes: int,
                test_episodes: int, scenario: ScenarioConfig | None = None, dqn: dict[str, Any] | None = None,
-               curve_block: int = 50, split: str = "test", shared_episodes: bool = False) -> list[JobSpec]:
+               curve_block: int = 50, split: str = "test") -> list[JobSpec]:
     """Every (method, seed, probability), validated before anything runs; learners first (the long
     jobs start early, so the pool does not wait on one at the end)."""
     allowed = methods_allowed()
@@ -123,10 +120,9 @@ def make_specs(methods: list[str], train_seeds: list[int], adversary_probs: list
             for seed in sorted(set(train_seeds)):
                 if learns(method):
                     specs.append(JobSpec(method, seed, float(prob), test_episodes, train_episodes, base, dqn,
-                                         curve_block, split, shared_episodes))
+                                         curve_block, split))
                 else:
-                    specs.append(JobSpec(method, seed, float(prob), test_episodes, 0, base, {}, 0, split,
-                                         shared_episodes))
+                    specs.append(JobSpec(method, seed, float(prob), test_episodes, 0, base, {}, 0, split))
     for spec in specs:  # a bad --hp or --set fails here, not in a worker
         if spec.learns:
             spec.dqn_config()
@@ -157,14 +153,11 @@ def run_group(specs: list[dict[str, Any]], run_dirs: list[str],
         train_and_select([j.dqn_config() for j in jobs], [Path(d) for d in run_dirs], progress=False,
                          on_progress=report)
     trained = time.monotonic()
-    results = []
-    for job, run_dir in zip(jobs, run_dirs, strict=True):
-        result = _test(job, run_dir)
-        share = (trained - started) / len(jobs)  # the group's training, split evenly
+    results = _test(jobs, run_dirs)
+    share = (trained - started) / len(jobs)  # the group's training, split evenly
+    for result in results:
         result["run"] = {"host": socket.gethostname(), "pid": os.getpid(),
-                         "wall_s": share + time.monotonic() - trained, "group_size": len(jobs)}
-        trained = time.monotonic()
-        results.append(result)
+                         "wall_s": share + (time.monotonic() - trained) / len(jobs), "group_size": len(jobs)}
     return results
 
 
@@ -173,23 +166,30 @@ def run_job(spec: dict[str, Any], run_dir: str) -> dict[str, Any]:
     return run_group([spec], [run_dir])[0]
 
 
-def _test(job: JobSpec, run_dir: str) -> dict[str, Any]:
-    """A trained (or planner) job's test episodes and, for learners, its learning curve."""
+def _test(jobs: list[JobSpec], run_dirs: list[str]) -> list[dict[str, Any]]:
+    """The group's test episodes (its learners together, on one batched env) and, for learners, their
+    learning curves."""
     from ..curves import learning_curves
-    from ..evaluation import run_episodes
+    from ..evaluation import run_episodes_together
     from ..policies import load_agent, planner_policy
 
+    job = jobs[0]
     scenario = job.scenario_config()
-    curve = None
     if job.learns:
-        policy = load_agent(run_dir, expect_agent=job.method)
-        curve = learning_curves({(job.method, job.seed): Path(run_dir)}, block=job.curve_block)
+        policies = [load_agent(d, expect_agent=job.method) for d in run_dirs]
+        curves = [learning_curves({(j.method, j.seed): Path(d)}, block=j.curve_block) for j, d in zip(jobs, run_dirs,
+                                                                                                     strict=True)]
     else:
-        policy = planner_policy(job.method, scenario)
-
-    evaluation = run_episodes(policy, job.test_episodes, seed=job.test_seed,
-                              num_envs=min(seeds.MAX_BLOCK_ENVS, job.test_episodes),
-                              config=scenario, policy_name=job.method, progress=False)
+        policies, curves = [planner_policy(j.method, j.scenario_config()) for j in jobs], [None] * len(jobs)
+    if job.learns:
+        evaluations = run_episodes_together(policies, job.test_episodes, seed=job.test_seed,
+                                            num_envs=min(seeds.EVAL_ENVS, job.test_episodes), config=scenario,
+                                            names=[j.method for j in jobs], progress=False)
+    else:  # planners are not stacked (each is one job of its own)
+        evaluations = [run_episodes_together([p], j.test_episodes, seed=j.test_seed,
+                                             num_envs=min(seeds.EVAL_ENVS, j.test_episodes),
+                                             config=j.scenario_config(), names=[j.method], progress=False)[0]
+                       for p, j in zip(policies, jobs, strict=True)]
     # "run" (where and how long) is added by the caller: not part of the result proper
-    return {"id": job.id, "spec": job.to_dict(), "test_seed": job.test_seed, "evaluation": evaluation.to_dict(),
-            "curve": curve}
+    return [{"id": j.id, "spec": j.to_dict(), "test_seed": j.test_seed, "evaluation": e.to_dict(), "curve": c}
+            for j, e, c in zip(jobs, evaluations, curves, strict=True)]

@@ -3,7 +3,7 @@ collision and success against the adversaries' lane-change probability (``robust
 learners' training curves with bands over seeds (``learning_curves.png``, ``.csv``).
 
 Per seed, a metric is taken over that seed's test episodes (a rate in %, or the mean speed); across
-seeds we report the mean and the IQM, each with its 95% bootstrap interval (:mod:`.stats`).
+seeds we report the mean with its 95% Student t interval and the IQM (:mod:`advdrive.stats`).
 """
 
 from __future__ import annotations
@@ -48,9 +48,11 @@ def summarise(specs: Sequence[JobSpec], results: Results) -> dict[str, Any]:
         rows.append({"method": method, "adversary_prob": prob, "seeds": [s.seed for s in mine],
                      "test_episodes": sorted({s.test_episodes for s in mine}),
                      "train_episodes": sorted({s.train_episodes for s in mine}),
-                     **{m: stats.describe([v[m] for v in per_seed]) for m in METRICS}})
-    return {"statistics": {"over": "seeds", "confidence": stats.CONFIDENCE, "bootstrap": "percentile",
-                           "resamples": stats.RESAMPLES, "bootstrap_seed": stats.BOOTSTRAP_SEED,
+                     **{m: stats.describe([v[m] for v in per_seed], None if m == "speed" else stats.PERCENT)
+                        for m in METRICS}})
+    return {"statistics": {"over": "seeds", "confidence": stats.CONFIDENCE, "mean_interval": "Student t",
+                           "iqm_interval": "percentile bootstrap", "resamples": stats.RESAMPLES,
+                           "bootstrap_seed": stats.BOOTSTRAP_SEED,
                            "iqm": "mean after dropping floor(n/4) seeds at each end (rliable / scipy trim_mean)"},
             "rows": rows, "missing": [s.id for s in specs if results[s.id] is None]}
 
@@ -59,9 +61,9 @@ def summary_markdown(summary: dict[str, Any]) -> str:
     def cell(d: dict[str, Any]) -> str:
         if d["n"] == 0:
             return "—"
-        return f"{d['mean']:.1f} [{d['mean_low']:.1f}, {d['mean_high']:.1f}] · {d['iqm']:.1f}"
+        return f"{stats.format_mean(d)} · {d['iqm']:.1f}"
 
-    lines = ["Per method and adversary lane-change probability p, over seeds: mean [95% bootstrap interval] · IQM. "
+    lines = ["Per method and adversary lane-change probability p, over seeds: mean [95% Student t interval] · IQM. "
              "Each seed's value is over its own held-out test episodes (see docs/sweeps.md).", "",
              "| method | p | seeds | " + " | ".join(LABELS[m] for m in METRICS) + " |",
              "|---|---:|---:|" + "---|" * len(METRICS)]
@@ -82,7 +84,8 @@ def summary_csv(summary: dict[str, Any]) -> str:
         for m in METRICS:
             d = row[m]
             w.writerow([row["method"], row["adversary_prob"], m, d["n"]]
-                       + [f"{d[k]:.4f}" for k in ("mean", "mean_low", "mean_high", "iqm", "iqm_low", "iqm_high")])
+                       + ["" if d[k] is None else f"{d[k]:.4f}"
+                          for k in ("mean", "mean_low", "mean_high", "iqm", "iqm_low", "iqm_high")])
     return buf.getvalue()
 
 
@@ -113,11 +116,12 @@ def robustness_figure(summary: dict[str, Any], path: Path) -> None:
         for ax, metric in zip(axes, ("collision", "success"), strict=True):
             mean = [r[metric]["mean"] for r in rows]
             ax.plot(p, mean, "o-", color=colours[method], label=method)
-            ax.fill_between(p, [r[metric]["mean_low"] for r in rows], [r[metric]["mean_high"] for r in rows],
+            ax.fill_between(p, [_or_nan(r[metric]["mean_low"]) for r in rows],
+                            [_or_nan(r[metric]["mean_high"]) for r in rows],
                             color=colours[method], alpha=0.15, lw=0)
     for ax, metric in zip(axes, ("collision", "success"), strict=True):
         ax.set(xlabel="adversary lane-change probability per step", ylabel=LABELS[metric],
-               title=f"{metric.capitalize()} (mean over seeds, 95% bootstrap interval)")
+               title=f"{metric.capitalize()} (mean over seeds, 95% t interval)")
         ax.grid(alpha=0.3)
         ax.legend()
     save_figure_atomic(fig, path)
@@ -131,7 +135,7 @@ def curve_rows(specs: Sequence[JobSpec], results: Results) -> list[dict[str, Any
         curves = [{c["episodes"]: 100.0 * c["collision_rate"] for c in r["curve"]} for r in mine if r and r["curve"]]
         for episodes in sorted(set().union(*curves)) if curves else []:
             values = [c[episodes] for c in curves if episodes in c]
-            low, high = stats.bootstrap_ci(values)
+            low, high = stats.mean_interval(values)
             rows.append({"method": method, "adversary_prob": prob, "episodes": episodes, "seeds": len(values),
                          "collision_mean": float(np.mean(values)), "collision_low95": low,
                          "collision_high95": high})
@@ -158,7 +162,7 @@ def learning_figure(rows: list[dict[str, Any]], path: Path) -> None:
         ax.grid(alpha=0.3)
         ax.legend()
     axes[0][0].set_ylabel("collision % per block of training episodes")
-    fig.suptitle("Learning curves: mean over seeds, 95% bootstrap band")
+    fig.suptitle("Learning curves: mean over seeds, 95% t band")
     save_figure_atomic(fig, path)
 
 
@@ -181,3 +185,7 @@ def write_summary(out_dir: str | Path, specs: Sequence[JobSpec]) -> dict[str, An
         write_text_atomic(out / "learning_curves.csv", buf.getvalue())
         learning_figure(curves, out / "learning_curves.png")
     return summary
+
+
+def _or_nan(value: float | None) -> float:
+    return float("nan") if value is None else value

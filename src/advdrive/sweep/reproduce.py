@@ -4,8 +4,9 @@ them and the planners on the same held-out episodes, then write Table 1 and Figu
 
 Each (agent, seed) and each planner is a :class:`~advdrive.sweep.jobs.JobSpec`, run by the sweep's
 runner on its backends (a local pool, or Ray). Every job tests on the test split's first episodes,
-whatever its seed. Runs live in ``runs_dir/<budget>[-<preset>]/<agent>-seed<S>/`` and results in
-``.../results/<id>.json``: an interrupted reproduce resumes, a finished one only redraws.
+whatever its seed (paired episodes, :mod:`advdrive.seeds`). Runs live in
+``runs_dir/<budget>[-<preset>]/<agent>-seed<S>/`` and results in ``.../results/<id>.json``: an
+interrupted reproduce resumes, a finished one only redraws.
 """
 
 from __future__ import annotations
@@ -31,6 +32,8 @@ from ..experiment import (
     table1_markdown,
 )
 from ..files import write_text_atomic
+from ..ledger import test_reads
+from ..provenance import code_version
 from .backends import Backend, LocalBackend
 from .groups import DEFAULT_GROUP_SIZE, seed_groups
 from .jobs import JobSpec, group_key, make_specs
@@ -41,7 +44,7 @@ def reproduce_specs(budget: Budget, seeds: list[int], scenario: ScenarioConfig, 
     """The agents' jobs for every seed and the planners' for one (they do not learn: every seed would
     give the same result), all on the same test episodes."""
     common = dict(train_episodes=budget.train_episodes, test_episodes=budget.test_episodes, scenario=scenario,
-                  split="test", shared_episodes=True)
+                  split="test")
     probs = [scenario.adversary_lane_change_prob]
     return (make_specs(list(AGENTS), seeds, probs, dqn=preset(preset_name), **common)
             + make_specs(list(PLANNER_METHODS), [0], probs, **common))
@@ -79,6 +82,7 @@ def reproduce(*, full: bool = False, seeds: list[int] | None = None, out_dir: st
     table = table1(evals, human_row(human_records), budget)
     table["seeds"] = len(seeds)
     table["preset"] = {"name": preset_name, "overrides": preset(preset_name), "scenario": preset_scenario(preset_name)}
+    table.update(_provenance(specs, scenario, runs_dir, budget, preset_name))
     table["wall_s"] = {"train_and_test": time.monotonic() - started}
     curves = [row for spec in sorted(specs, key=lambda s: (s.method, s.seed)) if spec.learns
               for row in results[spec.id]["curve"]]
@@ -92,4 +96,20 @@ def reproduce(*, full: bool = False, seeds: list[int] | None = None, out_dir: st
     figure2(curves, out_dir / "figure2.png", budget)
     table["wall_s"]["total"] = time.monotonic() - started
     return table
+
+
+def _provenance(specs: list[JobSpec], scenario: ScenarioConfig, runs_dir: str | Path, budget: Budget,
+                preset_name: str) -> dict[str, Any]:
+    """What the table was made from: the scenario, each agent's learner settings, the test episodes and
+    how often each run's test split has been read (its ledger, this reading included), the code."""
+    learners = {s.method: s.dqn_config().to_dict() for s in specs if s.learns and s.seed == min(x.seed for x in specs)}
+    for settings in learners.values():
+        settings.pop("seed")
+    reads = {f"{s.method}-seed{s.seed}": len(test_reads(run_dir_of(Path(runs_dir), budget, s.method, s.seed,
+                                                                   preset_name)))
+             for s in specs if s.learns}
+    return {"scenario": scenario.to_dict(), "learners": learners,
+            "episodes": {"split": "test", "first_seed": specs[0].test_seed, "count": budget.test_episodes,
+                         "paired": "episode i from env seed first_seed + i, for every method and training seed"},
+            "test_reads": reads, "code": code_version()}
 

@@ -1,0 +1,173 @@
+"""The paper's claims, tested on a ``reproduce`` output folder (``advdrive claims RUN_DIR``): each
+claim, the comparison, the named test, its p-value, the difference with its interval, and a verdict.
+
+- **Claim 1** (sec. 4.2, Figure 2): "our approach learns much faster". As the paper measures it, the
+  training collision rate per block of 50 episodes: per training seed its mean over all of training
+  (the area under the Figure 2 curve) and over the first 1,000 episodes, compared over seeds.
+- **Claim 2** (Table 1): the agent with options collides less and succeeds more than the primitive
+  agent (over seeds: Welch) and than each planner (paired: the same test episodes).
+
+A verdict: *reproduced* (the claimed direction, p < 0.05), *reversed* (the other direction, p < 0.05)
+or *not shown* (p >= 0.05). rliable's probability of improvement (with its stratified-bootstrap
+interval) is given beside the agent-against-agent tests (the ``stats`` extra).
+"""
+
+from __future__ import annotations
+
+import csv
+import json
+import warnings
+from collections import defaultdict
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from . import stats
+from .files import write_text_atomic
+
+ALPHA = 0.05
+OURS = ("ours-p1", "ours-p3")
+PLANNERS = ("p1", "p2", "p3")
+EARLY_EPISODES = 1000  # claim 1 also on the first 1,000 training episodes alone
+
+
+def claims(results_dir: str | Path) -> dict[str, Any]:
+    """Test the claims on ``results_dir`` (its ``table1.json``, ``evaluations.json``, ``figure2.csv``) and
+    write ``claims.md`` and ``claims.json`` there."""
+    results_dir = Path(results_dir)
+    table = _read_json(results_dir / "table1.json")
+    evaluations = _read_json(results_dir / "evaluations.json")
+    curves = _training_curves(results_dir / "figure2.csv")
+    found = {"results": str(results_dir), "seeds": table.get("seeds"), "preset": table.get("preset", {}).get("name"),
+             "scenario": table.get("scenario"), "code": table.get("code"), "alpha": ALPHA,
+             "claims": [*_claim1(curves), *_claim2(evaluations)]}
+    write_text_atomic(results_dir / "claims.json", json.dumps(_json_safe(found), indent=2))
+    write_text_atomic(results_dir / "claims.md", markdown(found))
+    return found
+
+
+def verdict(difference: float, p: float, better: int) -> str:
+    """``better`` is +1 where a higher value is the claim (success), -1 where lower is (collision)."""
+    if not np.isfinite(p) or p >= ALPHA:
+        return "not shown"
+    return "reproduced" if difference * better > 0 else "reversed"
+
+
+def _claim1(curves: dict[str, dict[int, list[tuple[int, float]]]]) -> list[dict[str, Any]]:
+    out = []
+    for ours in (a for a in OURS if a in curves and "primitive" in curves):
+        for span, upto in (("over all of training", None), (f"over the first {EARLY_EPISODES:,} episodes",
+                                                               EARLY_EPISODES)):
+            per_seed = {agent: [100 * np.mean([c for e, c in blocks if upto is None or e <= upto])
+                                for blocks in curves[agent].values()] for agent in (ours, "primitive")}
+            test = stats.compare_over_seeds(per_seed[ours], per_seed["primitive"])
+            out.append({"claim": 1, "statement": "learns faster: lower training collision rate (per 50 episodes)",
+                        "comparison": f"{ours} vs primitive", "metric": f"training collision % {span}",
+                        "ours": stats.describe(per_seed[ours], stats.PERCENT),
+                        "other": stats.describe(per_seed["primitive"], stats.PERCENT),
+                        **_test_fields(test), "verdict": verdict(test["difference"], test["p"], -1),
+                        "probability_of_improvement": _poi([-v for v in per_seed[ours]],
+                                                           [-v for v in per_seed["primitive"]])})
+    return out
+
+
+def _claim2(evaluations: dict[str, list[dict[str, Any]]]) -> list[dict[str, Any]]:
+    out = []
+    for ours in (a for a in OURS if a in evaluations):
+        for other in (m for m in ("primitive", *PLANNERS) if m in evaluations):
+            for metric, better in (("collision", -1), ("success", 1)):
+                mine = [np.array(e["per_episode"]["outcome"]) == metric for e in evaluations[ours]]
+                theirs = [np.array(e["per_episode"]["outcome"]) == metric for e in evaluations[other]]
+                row = {"claim": 2, "statement": f"{'fewer collisions' if better < 0 else 'more successes'} than "
+                       f"{other} at test", "comparison": f"{ours} vs {other}", "metric": f"test {metric} %",
+                       "ours": stats.describe([100 * m.mean() for m in mine], stats.PERCENT),
+                       "other": stats.describe([100 * t.mean() for t in theirs], stats.PERCENT)}
+                if other in PLANNERS:  # a planner is one run; every seed of ours met its episodes
+                    test = stats.compare_paired(mine, theirs)
+                    row["mcnemar"] = test["mcnemar"]
+                else:
+                    test = stats.compare_over_seeds([100 * m.mean() for m in mine], [100 * t.mean() for t in theirs])
+                    row["probability_of_improvement"] = _poi([better * 100 * m.mean() for m in mine],
+                                                             [better * 100 * t.mean() for t in theirs])
+                out.append({**row, **_test_fields(test), "verdict": verdict(test["difference"], test["p"], better)})
+    return out
+
+
+def _test_fields(test: dict[str, Any]) -> dict[str, Any]:
+    return {"test": test["test"], "difference": test["difference"], "interval": [test["low"], test["high"]],
+            "p": test["p"], **({"p_permutation": test["p_permutation"]} if "p_permutation" in test else {})}
+
+
+def _poi(a: list[float], b: list[float]) -> dict[str, Any] | None:
+    """rliable's probability of improvement P(a > b) with its stratified-bootstrap 95% interval."""
+    if len(a) < 2 or len(b) < 2:
+        return None
+    try:
+        from rliable import library as rly
+        from rliable import metrics
+    except ImportError:
+        raise ValueError("advdrive claims needs rliable: pip install 'advdrive[stats]'") from None
+    scores = {"pair": (np.array(a)[:, None], np.array(b)[:, None])}
+    with warnings.catch_warnings():  # arch, under rliable, warns that RandomState is old
+        warnings.simplefilter("ignore", FutureWarning)
+        point, interval = rly.get_interval_estimates(
+            scores, lambda x, y: np.array([metrics.probability_of_improvement(x, y)]), reps=2000,
+            random_state=np.random.RandomState(stats.BOOTSTRAP_SEED))
+    return {"value": float(point["pair"][0]), "interval": [float(interval["pair"][0][0]),
+                                                          float(interval["pair"][1][0])]}
+
+
+def markdown(found: dict[str, Any]) -> str:
+    code = found.get("code") or {}
+    lines = [f"# The paper's claims on `{found['results']}`", "",
+             f"{found['seeds']} training seed(s) per agent, preset {found['preset']}; made by `advdrive claims` "
+             f"(advdrive {code.get('package')}, commit {code.get('commit')}). Each row: our mean over seeds "
+             "[95% t interval], the other's, the difference [95% interval], the test and its p-value; verdict at "
+             f"p < {ALPHA}.", "",
+             "| claim | comparison | metric | ours | other | difference | test | p | verdict |",
+             "|---:|---|---|---|---|---|---|---:|---|"]
+    for c in found["claims"]:
+        low, high = c["interval"]
+        extra = f"; McNemar p = {c['mcnemar']['p']:.2g}" if "mcnemar" in c else ""
+        poi = c.get("probability_of_improvement")
+        extra += f"; P(improvement) = {poi['value']:.2f} [{poi['interval'][0]:.2f}, {poi['interval'][1]:.2f}]" \
+            if poi else ""
+        lines.append(f"| {c['claim']} | {c['comparison']} | {c['metric']} | {stats.format_mean(c['ours'])} | "
+                     f"{stats.format_mean(c['other'])} | {c['difference']:+.1f} [{low:+.1f}, {high:+.1f}] | "
+                     f"{c['test']}{extra} | {c['p']:.2g} | **{c['verdict']}** |")
+    return "\n".join(lines) + "\n"
+
+
+def _json_safe(obj: Any) -> Any:
+    """NaN (no interval, no test: one seed, or no variation) as JSON's null."""
+    if isinstance(obj, float) and obj != obj:
+        return None
+    if isinstance(obj, dict):
+        return {k: _json_safe(v) for k, v in obj.items()}
+    if isinstance(obj, list):
+        return [_json_safe(v) for v in obj]
+    return obj
+
+
+def _read_json(path: Path) -> Any:
+    try:
+        return json.loads(path.read_text())
+    except OSError as err:
+        raise ValueError(f"{path}: cannot read it ({err.strerror}); give a folder `advdrive reproduce` wrote") from None
+    except (UnicodeDecodeError, json.JSONDecodeError) as err:
+        raise ValueError(f"{path}: not JSON ({err})") from None
+
+
+def _training_curves(path: Path) -> dict[str, dict[int, list[tuple[int, float]]]]:
+    """agent -> seed -> [(training episodes so far, collision rate of the block of 50)]."""
+    curves: dict = defaultdict(lambda: defaultdict(list))
+    try:
+        with path.open() as f:
+            for row in csv.DictReader(f):
+                curves[row["agent"]][int(row["seed"])].append((int(row["episodes"]), float(row["collision_rate"])))
+    except OSError as err:
+        raise ValueError(f"{path}: cannot read it ({err.strerror})") from None
+    except (KeyError, ValueError) as err:
+        raise ValueError(f"{path}: not a Figure 2 curve file ({err})") from None
+    return curves
