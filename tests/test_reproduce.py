@@ -62,3 +62,29 @@ def test_rerun_resumes_finished_training(tiny):
                       progress=False)
     assert again["methods"] == table["methods"]
     assert len(checkpoints) == 2 * 3 and {p: p.stat().st_mtime_ns for p in checkpoints} == before  # nothing retrained
+
+
+def test_the_performance_profile_is_drawn_for_every_method(tiny):
+    out, _ = tiny
+    image = matplotlib.image.imread(out / "performance_profile.png")
+    assert image.shape[:2] == (480, 1320)
+    assert not (out / "sample_efficiency.png").exists()  # the paper's preset takes no snapshots
+
+
+def test_sample_efficiency_reads_the_snapshots_scores_of_every_seed(tmp_path):
+    from advdrive.experiment import sample_efficiency_figure, selection_curves
+    from advdrive.stats import sample_efficiency
+
+    def summary(scores):
+        return {"candidates": [{"episodes": 500 * (i + 1), "score": s} for i, s in enumerate(scores)][::-1]}
+
+    selections = {"ours-p1": [summary([10, 20, 30]), summary([12, 22, 32]), summary([14, 24])],
+                  "primitive": [summary([5, 5, 5])]}
+    curves = selection_curves(selections)
+    episodes, scores = curves["ours-p1"]
+    assert list(episodes) == [500, 1000] and scores.tolist() == [[10, 20], [12, 22], [14, 24]]  # cut to 2 in common
+    bands = sample_efficiency({"ours-p1": scores})["ours-p1"]
+    assert bands["iqm"].tolist() == [12, 22]  # the IQM of 3 seeds is their mean
+    assert all(lo <= m <= hi for lo, m, hi in zip(bands["low"], bands["iqm"], bands["high"], strict=True))
+    sample_efficiency_figure(curves, tmp_path / "se.png")
+    assert matplotlib.image.imread(tmp_path / "se.png").shape[:2] == (480, 780)

@@ -163,3 +163,77 @@ def curves_csv(curves: list[dict[str, Any]]) -> str:
     w.writeheader()
     w.writerows(curves)
     return buf.getvalue()
+
+
+# ---- rliable's views: sample efficiency (snapshots' selection scores) and performance profiles -------
+def selection_curves(selections: dict[str, list[dict[str, Any]]]) -> dict[str, tuple[np.ndarray, np.ndarray]]:
+    """Per agent, from each seed's ``selection.json``: the snapshots' training episodes and a
+    ``(seeds, snapshots)`` array of their scores (success % - collision % on the selection episodes).
+    Seeds are cut to the snapshots they all have."""
+    out = {}
+    for agent, summaries in selections.items():
+        rows = [sorted(s["candidates"], key=lambda r: r["episodes"]) for s in summaries]
+        n = min(len(r) for r in rows) if rows else 0
+        if n:
+            out[agent] = (np.array([r["episodes"] for r in rows[0][:n]]),
+                          np.array([[r["score"] for r in seed_rows[:n]] for seed_rows in rows]))
+    return out
+
+
+def sample_efficiency_figure(curves: dict[str, tuple[np.ndarray, np.ndarray]], path: Path) -> None:
+    """IQM over seeds of the snapshots' greedy score against training episodes, 95% stratified-bootstrap band."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    from .stats import sample_efficiency
+
+    bands = sample_efficiency({agent: scores for agent, (_, scores) in curves.items()})
+    fig, ax = plt.subplots(figsize=(6.5, 4), constrained_layout=True)
+    for i, (agent, (episodes, scores)) in enumerate(curves.items()):
+        b = bands[agent]
+        ax.plot(episodes, b["iqm"], color=f"C{i}", lw=2, label=f"{agent} ({len(scores)} seeds)")
+        ax.fill_between(episodes, b["low"], b["high"], color=f"C{i}", alpha=0.2, lw=0)
+    ax.set(xlabel="training episodes", ylabel="success % - collision % (greedy, selection episodes)",
+           title="Sample efficiency: IQM over seeds, 95% stratified-bootstrap band")
+    ax.grid(alpha=0.3)
+    ax.legend()
+    save_figure_atomic(fig, path)
+
+
+def performance_profile_figure(evals: dict[str, list[EvaluationResult]], path: Path) -> None:
+    """Share of runs (training seeds; one per planner) whose test success and collision-free rates exceed
+    each threshold, with 95% stratified-bootstrap bands (rliable's performance profiles)."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    from .stats import performance_profile
+
+    taus = np.linspace(0, 100, 201)
+    fig, axes = plt.subplots(1, 2, figsize=(11, 4), constrained_layout=True)
+    for ax, (outcome, label, sign) in zip(axes, (("success", "success %", 1),
+                                                 ("collision", "collision-free episodes %", -1)), strict=True):
+        scores = {m: [100 * (r.rates[outcome].rate if sign > 0 else 1 - r.rates[outcome].rate) for r in rs]
+                  for m, rs in evals.items()}
+        profiles = performance_profile(scores, taus)
+        for i, (method, prof) in enumerate(profiles.items()):
+            ax.plot(taus, prof["share"], color=f"C{i}", lw=2, label=f"{method} ({len(scores[method])} runs)")
+            ax.fill_between(taus, prof["low"], prof["high"], color=f"C{i}", alpha=0.15, lw=0)
+        ax.set(xlabel=f"threshold τ ({label})", ylabel="share of runs above τ", title=f"Performance profile: {label}")
+        ax.set_xlim(max(0.0, min(min(v) for v in scores.values()) - 5), 100)
+        ax.grid(alpha=0.3)
+        ax.legend(fontsize=8)
+    save_figure_atomic(fig, path)
+
+
+def sample_efficiency_csv(curves: dict[str, tuple[np.ndarray, np.ndarray]]) -> str:
+    buf = io.StringIO()
+    w = csv.writer(buf)
+    w.writerow(["agent", "seed_index", "episodes", "score"])
+    for agent, (episodes, scores) in curves.items():
+        for i, row in enumerate(scores):
+            w.writerows([agent, i, int(e), f"{v:.4f}"] for e, v in zip(episodes, row, strict=True))
+    return buf.getvalue()

@@ -201,3 +201,47 @@ def pooled(evaluations: Sequence[dict[str, Any]]) -> dict[str, Any]:
         row["chosen_actions"] = {k: float(np.mean([s[k] for s in shares])) for k in shares[0]}
     row["over_seeds"] = over_seeds(evaluations)
     return row
+
+
+# ---- rliable (the ``stats`` extra): curves and profiles with stratified-bootstrap bands ------------
+def _rliable():
+    try:
+        from rliable import library, metrics
+    except ImportError:
+        raise ValueError("this needs rliable: pip install 'advdrive[stats]'") from None
+    return library, metrics
+
+
+def _interval_estimates(scores: dict[str, np.ndarray], func) -> tuple[dict, dict]:
+    library, _ = _rliable()
+    with warnings.catch_warnings():  # arch, under rliable, warns that RandomState is old
+        warnings.simplefilter("ignore", FutureWarning)
+        return library.get_interval_estimates(scores, func, reps=2000, confidence_interval_size=CONFIDENCE,
+                                              random_state=np.random.RandomState(BOOTSTRAP_SEED))
+
+
+def sample_efficiency(curves: dict[str, np.ndarray]) -> dict[str, dict[str, np.ndarray]]:
+    """Per method, a score at each point of training (``(seeds, points)`` arrays, one row per training
+    seed) -> the IQM over seeds at each point and its 95% stratified-bootstrap band (rliable)."""
+    _, metrics = _rliable()
+    scores = {m: np.asarray(v, dtype=float)[:, None, :] for m, v in curves.items()}  # (runs, 1 task, points)
+    points, bands = _interval_estimates(
+        scores, lambda x: np.array([metrics.aggregate_iqm(x[..., i]) for i in range(x.shape[-1])]))
+    return {m: {"iqm": points[m], "low": bands[m][0], "high": bands[m][1]} for m in curves}
+
+
+def performance_profile(scores: dict[str, Sequence[float]], taus: np.ndarray) -> dict[str, dict[str, np.ndarray]]:
+    """Per method, the share of its runs scoring above each threshold in ``taus`` (a run's score: one
+    value per training seed), with its 95% stratified-bootstrap band (rliable's performance profile)."""
+    library, _ = _rliable()
+    arrays = {m: np.asarray(v, dtype=float)[:, None] for m, v in scores.items()}
+    state = np.random.get_state()  # rliable draws the profile's resamples from NumPy's global generator
+    np.random.seed(BOOTSTRAP_SEED)
+    try:
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore", FutureWarning)
+            profiles, bands = library.create_performance_profile(arrays, taus, reps=2000,
+                                                                 confidence_interval_size=CONFIDENCE)
+    finally:
+        np.random.set_state(state)
+    return {m: {"share": profiles[m], "low": bands[m][0], "high": bands[m][1]} for m in scores}
