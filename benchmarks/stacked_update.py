@@ -26,10 +26,10 @@ import torch.nn.functional as F
 
 from advdrive.agents import DQNConfig
 from advdrive.agents.config import preset_scenario
-from advdrive.config import ScenarioConfig
 from advdrive.agents.networks import StackedQ, fresh_networks
 from advdrive.agents.replay import ReplayBuffer, sample_stacked
 from advdrive.agents.update import dqn_update, td_targets
+from advdrive.config import ScenarioConfig
 
 RESULTS = Path(__file__).parent / "results" / "stacked_update.json"
 
