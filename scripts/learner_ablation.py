@@ -18,7 +18,7 @@ import time
 from pathlib import Path
 
 from advdrive.files import write_text_atomic
-from advdrive.research.ablation import ARMS, DEFAULT_ARMS, arm_options, markdown, summarise
+from advdrive.research.ablation import ARMS, DEFAULT_ARMS, arm_options, markdown, restate, summarise
 from advdrive.sweep import LocalBackend, make_specs, run_sweep
 
 
@@ -33,7 +33,14 @@ def main() -> None:
     parser.add_argument("--workers", type=int, default=2)
     parser.add_argument("--runs", default="runs/learner")
     parser.add_argument("--out", default="results/learner")
+    parser.add_argument("--restate", action="store_true",
+                        help="rewrite OUT/summary.* from its per-seed values with the current statistics; run nothing")
     args = parser.parse_args()
+    if args.restate:
+        summary = restate(json.loads((Path(args.out) / "summary.json").read_text()))
+        write_text_atomic(Path(args.out) / "summary.json", json.dumps(summary, indent=2))
+        write_text_atomic(Path(args.out) / "summary.md", markdown(summary, args.episodes, args.test_episodes))
+        return
     arms = [a for a in args.arms.split(",") if a]
     unknown = sorted(set(arms) - set(ARMS))
     if unknown:

@@ -95,6 +95,22 @@ def test_the_ablation_summary_is_over_the_seeds_of_each_cell(tmp_path):
     assert "| interval8 | primitive | 0 | 3 |" in ablation.markdown(summary, 9, 5)
 
 
+def test_a_restated_summary_has_t_intervals_and_each_arm_against_its_baseline():
+    def row(arm, collisions):
+        cell = {"per_seed": collisions, "mean_low": min(collisions), "mean_high": max(collisions)}  # the old [min, max]
+        return {"arm": arm, "method": "primitive", "adversary_prob": 0.0, "train_episodes": 9, "seeds": 3,
+                **{m: dict(cell) for m in ablation.METRICS}, "decisions_per_episode": {"per_seed": [1.0, 2.0, 3.0]}}
+
+    summary = ablation.restate({"split": "validation", "rows": [row("baseline", [10.0, 12.0, 14.0]),
+                                                                row("interval8", [2.0, 3.0, 4.0])]})
+    base, arm = summary["rows"]
+    assert base["collision"]["mean_low"] == pytest.approx(12.0 - 4.303 * 2 / 3 ** 0.5, abs=1e-3)  # t(2) = 4.303
+    assert "vs_baseline" not in base
+    test = arm["vs_baseline"]["collision"]
+    assert test["difference"] == pytest.approx(-9.0) and test["p"] < 0.05 and test["high"] < 0
+    assert "-9.0 [" in ablation.markdown(summary, 9, 5)
+
+
 def test_returns_are_discounted_per_decision_as_training_discounts_them(tmp_path):
     from advdrive.agents import DQNConfig, GreedyAgent, train
     from advdrive.research.q_returns import discounted_returns, episodes_of, q_against_returns

@@ -125,8 +125,10 @@ def compare_over_seeds(a: Sequence[float], b: Sequence[float]) -> dict[str, Any]
            "test": "Welch's t-test over training seeds (two-sided)"}
     if x.size < 2 or y.size < 2 or (np.all(x == x[0]) and np.all(y == y[0])):
         return {**out, "low": math.nan, "high": math.nan, "p": math.nan, "p_permutation": math.nan}
-    welch = st.ttest_ind(x, y, equal_var=False)
-    interval = welch.confidence_interval(CONFIDENCE)
+    with warnings.catch_warnings():  # nearly equal values: scipy warns of precision, the p-value is right
+        warnings.simplefilter("ignore", RuntimeWarning)
+        welch = st.ttest_ind(x, y, equal_var=False)
+        interval = welch.confidence_interval(CONFIDENCE)
     permutation = st.permutation_test((x, y), lambda u, v, axis: np.mean(u, axis) - np.mean(v, axis),
                                       n_resamples=RESAMPLES, vectorized=True,
                                       random_state=np.random.default_rng(BOOTSTRAP_SEED))

@@ -10,7 +10,7 @@ import json
 from pathlib import Path
 
 from ..config import ScenarioConfig
-from ..stats import PERCENT, describe, format_mean
+from ..stats import PERCENT, compare_over_seeds, describe, format_mean
 
 # arm -> DQNConfig overrides; "baseline" is the paper's preset
 ARMS: dict[str, dict] = {
@@ -86,19 +86,54 @@ def summarise(runs: Path, arms: list[str]) -> dict:
                 row[metric] = describe([100 * e["rates"][metric]["rate"] for e in ev], PERCENT)
             row["decisions_per_episode"] = describe([e["mean_length_steps"] / interval for e in ev])
             rows.append(row)
-    return {"split": "validation", "rows": rows}
+    return with_comparisons({"split": "validation", "rows": rows})
+
+
+def restate(summary: dict) -> dict:
+    """A summary written with earlier statistics, restated from its per-seed values: every interval
+    a Student t interval, every arm compared with the baseline (no training or evaluation rerun)."""
+    rows = []
+    for row in summary["rows"]:
+        row = {k: v for k, v in row.items() if k != "vs_baseline"}
+        for metric in METRICS:
+            row[metric] = describe(row[metric]["per_seed"], PERCENT)
+        row["decisions_per_episode"] = describe(row["decisions_per_episode"]["per_seed"])
+        rows.append(row)
+    return with_comparisons({**summary, "rows": rows})
+
+
+def with_comparisons(summary: dict) -> dict:
+    """Each arm's collision and success against the baseline arm of the same method and probability
+    (and the same training budget): the difference, its Welch interval and p-value over seeds."""
+    baseline = {(r["method"], r["adversary_prob"], r["train_episodes"]): r for r in summary["rows"]
+                if r["arm"] == "baseline"}
+    for row in summary["rows"]:
+        base = baseline.get((row["method"], row["adversary_prob"], row["train_episodes"]))
+        if base is None or row["arm"] == "baseline":
+            continue
+        row["vs_baseline"] = {m: compare_over_seeds(row[m]["per_seed"], base[m]["per_seed"])
+                              for m in ("collision", "success")}
+    return summary
 
 
 def markdown(summary: dict, episodes: int, test_episodes: int) -> str:
     lines = [f"# Learner ablation (validation seeds; {episodes:,} training episodes, {test_episodes} validation "
              "episodes per seed)", "",
-             "Mean over training seeds [95% Student t interval over seeds]. Made by `scripts/learner_ablation.py`; "
-             "read in docs/learning.md.", "",
-             "| arm | method | p | seeds | collision % | success % | safety breaking % | decisions / episode |",
-             "|---|---|---:|---:|---|---|---|---:|"]
+             "Mean over training seeds [95% Student t interval over seeds]; against the baseline arm of the same agent "
+             "and p: the difference [Welch 95% interval] and Welch's two-sided p over seeds. Made by "
+             "`scripts/learner_ablation.py`; read in docs/learning.md.", "",
+             "| arm | method | p | seeds | collision % | vs baseline | success % | vs baseline | safety breaking % "
+             "| decisions / episode |",
+             "|---|---|---:|---:|---|---|---|---|---|---:|"]
     for r in summary["rows"]:
-        def cell(d):
-            return format_mean(d)
-        lines.append(f"| {r['arm']} | {r['method']} | {r['adversary_prob']:g} | {r['seeds']} | {cell(r['collision'])} "
-                     f"| {cell(r['success'])} | {cell(r['safety'])} | {r['decisions_per_episode']['mean']:.0f} |")
+        lines.append(f"| {r['arm']} | {r['method']} | {r['adversary_prob']:g} | {r['seeds']} | "
+                     f"{format_mean(r['collision'])} | {_versus(r, 'collision')} | {format_mean(r['success'])} | "
+                     f"{_versus(r, 'success')} | {format_mean(r['safety'])} | {r['decisions_per_episode']['mean']:.0f} |")
     return "\n".join(lines) + "\n"
+
+
+def _versus(row: dict, metric: str) -> str:
+    test = row.get("vs_baseline", {}).get(metric)
+    if test is None or test["p"] != test["p"]:  # the baseline itself, or no spread to test
+        return ""
+    return f"{test['difference']:+.1f} [{test['low']:+.1f}, {test['high']:+.1f}], p = {test['p']:.2g}"
