@@ -11,7 +11,7 @@ PACKAGE = Path(__file__).parent.parent / "src" / "advdrive"
 # lowest first; a module's layer is that of its longest matching prefix
 LAYERS = [
     ("config", ["advdrive.config", "advdrive.settings", "advdrive.seeds", "advdrive.files", "advdrive.locks",
-                "advdrive.ledger", "advdrive.provenance", "advdrive.arguments"]),
+                "advdrive.ledger", "advdrive.provenance", "advdrive.pretrained", "advdrive.arguments"]),
     ("sim", ["advdrive.sim"]),
     ("planners", ["advdrive.planners"]),
     ("env, options", ["advdrive.env", "advdrive.vector", "advdrive.viewer", "advdrive.options", "advdrive.decisions",

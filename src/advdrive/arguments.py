@@ -6,6 +6,7 @@ import argparse
 from collections import Counter
 from collections.abc import Callable
 
+from . import pretrained
 from .seeds import HELD_OUT, MAX_SEED, first_seed, split_of
 
 LARGEST = 10**9  # above this no count (episodes, envs, seeds) is meant: a typo, refused before it overflows
@@ -92,3 +93,11 @@ def seed_list(text: str) -> list[int]:
     if duplicated:
         raise argparse.ArgumentTypeError(f"seed(s) {duplicated} appear more than once in {text!r}")
     return seeds
+
+
+def checkpoint_path(text: str) -> str:
+    """``--checkpoint``: a run directory or model file, or ``pretrained:NAME`` (a model shipped with the package)."""
+    try:
+        return str(pretrained.resolve(text))
+    except ValueError as err:
+        raise argparse.ArgumentTypeError(str(err)) from None

@@ -10,6 +10,7 @@ from pathlib import Path
 
 from .arguments import (
     add_split,
+    checkpoint_path,
     env_count,
     episode_seed,
     int_in,
@@ -187,8 +188,9 @@ def build_parser() -> argparse.ArgumentParser:
     ev.add_argument("--num-envs", type=env_count, default=64)
     ev.add_argument("--set", action="append", default=[], metavar="KEY=VALUE", help="override a ScenarioConfig field")
     ev.add_argument("--out", help="write the results (rates, intervals, config, seeds, per-episode) as JSON")
-    ev.add_argument("--checkpoint", metavar="RUN_DIR", help="the training run of an agent policy "
-                    "(primitive, ours-p1, ours-p3): its directory or model.safetensors")
+    ev.add_argument("--checkpoint", type=checkpoint_path, metavar="RUN_DIR",
+                    help="the training run of an agent policy (primitive, ours-p1, ours-p3): its directory or "
+                    "model.safetensors, or pretrained:NAME for a model shipped with the package")
     ev.set_defaults(func=cmd_evaluate)
 
     from .agents import AGENTS, PRESETS

@@ -20,7 +20,7 @@ import gymnasium as gym
 import numpy as np
 from tqdm.auto import tqdm
 
-from . import seeds
+from . import pretrained, seeds
 from .config import ScenarioConfig
 from .decisions import step_watching
 from .env import ENV_ID
@@ -116,7 +116,7 @@ def note_test_reads(policies: Sequence[Policy], episodes: int, seed: int, what: 
         return
     for policy in policies:
         for run_dir in getattr(policy, "run_dirs", ()):
-            if run_dir is not None:
+            if run_dir is not None and not pretrained.is_pretrained(run_dir):  # shipped read-only
                 note_test_read(run_dir, what, episodes, seed)
 
 

@@ -12,6 +12,7 @@ import numpy as np
 import torch
 from torch import nn
 
+from .. import pretrained
 from ..decisions import VectorDecisionInterval
 from ..env import ENV_ID
 from ..options import VectorSingleStepOptions
@@ -85,6 +86,7 @@ class GreedyAgent:
 
     @classmethod
     def from_checkpoint(cls, checkpoint: str | Path, expect_agent: str | None = None) -> GreedyAgent:
+        checkpoint = pretrained.resolve(checkpoint)
         net, cfg = load_model(checkpoint)
         if expect_agent is not None and cfg.agent != expect_agent:
             raise ValueError(f"{checkpoint} holds a {cfg.agent!r} agent, not {expect_agent!r}")

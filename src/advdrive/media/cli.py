@@ -10,7 +10,7 @@ import argparse
 import math
 from pathlib import Path
 
-from ..arguments import add_split, env_count, episode_seed, int_in, positive_int
+from ..arguments import add_split, checkpoint_path, env_count, episode_seed, int_in, positive_int
 from ..config import ScenarioConfig
 from ..sim.layout import ACTION_NAMES
 
@@ -137,7 +137,8 @@ def register(subparsers) -> None:
     names = _policy_names()
     rec = subparsers.add_parser("record", help="episodes of a policy as a video (.mp4 or .gif), real time")
     rec.add_argument("--policy", required=True, choices=names)
-    rec.add_argument("--checkpoint", metavar="RUN_DIR", help="the training run of an agent policy")
+    rec.add_argument("--checkpoint", type=checkpoint_path, metavar="RUN_DIR",
+                     help="the training run of an agent policy (or pretrained:NAME)")
     rec.add_argument("--episodes", type=positive_int, default=1)
     rec.add_argument("--out", required=True, metavar="FILE.mp4|FILE.gif|FILE.png",
                      help="video, or one still frame (.png) of the first episode")
@@ -154,7 +155,7 @@ def register(subparsers) -> None:
     sm = kinds.add_parser("success-moments", help="Figure 1: merging between two vehicles, passing, taking a gap "
                           "an adversary opened; a strip of frames (PNG) for each")
     sm.add_argument("--policy", default="ours-p1", choices=names)
-    sm.add_argument("--checkpoint", metavar="RUN_DIR",
+    sm.add_argument("--checkpoint", type=checkpoint_path, metavar="RUN_DIR",
                     help=f"the agent's training run (default for agents: {DEFAULT_RUNS}/POLICY-seed0)")
     sm.add_argument("--episodes", type=positive_int, default=200, help="episodes to search")
     add_split(sm)
@@ -167,7 +168,8 @@ def register(subparsers) -> None:
 
     ex = subparsers.add_parser("explain", help="an agent's Q-values: sampled moments, Q(s, switch right) over a "
                                "window (Figure 3), and when it chooses its planner")
-    ex.add_argument("--checkpoint", required=True, metavar="RUN_DIR")
+    ex.add_argument("--checkpoint", type=checkpoint_path, required=True, metavar="RUN_DIR",
+                    help="the agent's training run, or pretrained:NAME")
     ex.add_argument("--out", required=True, metavar="DIR")
     ex.add_argument("--episodes", type=positive_int, default=100, help="episodes to run")
     add_split(ex)

@@ -128,7 +128,8 @@ def markdown(summary: dict, episodes: int, test_episodes: int) -> str:
     for r in summary["rows"]:
         lines.append(f"| {r['arm']} | {r['method']} | {r['adversary_prob']:g} | {r['seeds']} | "
                      f"{format_mean(r['collision'])} | {_versus(r, 'collision')} | {format_mean(r['success'])} | "
-                     f"{_versus(r, 'success')} | {format_mean(r['safety'])} | {r['decisions_per_episode']['mean']:.0f} |")
+                     f"{_versus(r, 'success')} | {format_mean(r['safety'])} | "
+                     f"{r['decisions_per_episode']['mean']:.0f} |")
     return "\n".join(lines) + "\n"
 
 

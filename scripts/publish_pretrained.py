@@ -1,0 +1,60 @@
+"""Copy the selected models of a ``reproduce`` run into the package as pretrained models
+(``src/advdrive/data/pretrained/<agent>/seed<s>/``, loadable as ``--checkpoint pretrained:<agent>/seed<s>``):
+each run's ``selected.safetensors`` (or its last ``checkpoint/model.safetensors``), ``config.json``,
+``selection.json`` and test ledger, and its per-episode test results from the reproduce output
+(``test.json``, from ``evaluations.json``), which ``tests/test_pretrained.py`` re-evaluates bit for bit.
+
+    .venv/bin/python scripts/publish_pretrained.py RUNS_FOLDER RESULTS_DIR [--agents ours-p1,ours-p3,primitive]
+
+RUNS_FOLDER is the reproduce's run folder (e.g. ``runs/rerun18/full-tuned``), RESULTS_DIR its ``--out``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import shutil
+from pathlib import Path
+
+from advdrive.agents.checkpoint import resolve_model_file
+from advdrive.files import write_text_atomic
+from advdrive.pretrained import PRETRAINED_DIR
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("runs", type=Path)
+    parser.add_argument("results", type=Path)
+    parser.add_argument("--agents", default="ours-p1,ours-p3,primitive")
+    args = parser.parse_args()
+    evaluations = json.loads((args.results / "evaluations.json").read_text())
+    table = json.loads((args.results / "table1.json").read_text())
+    published = []
+    for agent in args.agents.split(","):
+        for seed, evaluation in enumerate(evaluations[agent]):
+            run = args.runs / f"{agent}-seed{seed}"
+            target = PRETRAINED_DIR / agent / f"seed{seed}"
+            target.mkdir(parents=True, exist_ok=True)
+            shutil.copyfile(resolve_model_file(run), target / "selected.safetensors")
+            for name in ("config.json", "selection.json", "test-reads.jsonl"):
+                if (run / name).is_file():
+                    shutil.copyfile(run / name, target / name)
+            test = {k: evaluation[k] for k in ("policy", "episodes", "seed", "split", "config", "per_episode", "rates",
+                                               "code") if k in evaluation}
+            write_text_atomic(target / "test.json", json.dumps(test))
+            published.append(f"{agent}/seed{seed}")
+    lines = ["# Pretrained models", "",
+             f"The selected weights of `{args.runs}` (results: `{args.results}`), published by "
+             "`scripts/publish_pretrained.py`. Load one with `--checkpoint pretrained:<agent>/seed<s>`.", "",
+             f"- preset: {table.get('preset', {}).get('name')}; adversary lane-change probability "
+             f"{table['scenario']['adversary_lane_change_prob']}; training seeds 0..{table['seeds'] - 1}",
+             f"- code: {table.get('code')}",
+             f"- test episodes in each `test.json`: {table['episodes']['count']} from env seed "
+             f"{table['episodes']['first_seed']} (paired)", "",
+             *[f"- `{name}`" for name in published]]
+    write_text_atomic(PRETRAINED_DIR / "MODELS.md", "\n".join(lines) + "\n")
+    print(f"published {len(published)} models to {PRETRAINED_DIR}")
+
+
+if __name__ == "__main__":
+    main()
