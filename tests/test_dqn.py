@@ -268,3 +268,37 @@ def test_polyak_targets_move_a_fraction_tau_toward_the_online_network():
     target.blend_from(online, 0.25)
     for name, value in target.state_dict(0).items():
         torch.testing.assert_close(value, before[name] + 0.25 * (online.state_dict(0)[name] - before[name]))
+
+
+def test_advantage_learning_lowers_the_target_of_an_action_by_its_gap_to_the_best():
+    """Bellemare et al. 2016: y - alpha * (max_b Q(s, b) - Q(s, a)), by the target network at s."""
+    from advdrive.agents.update import advantage_gap
+
+    target = q_network(1, 2, hidden_sizes=())
+    with torch.no_grad():
+        target[0].weight.fill_(0.0)
+        target[0].bias.copy_(torch.tensor([5.0, 3.0]))
+    batch = {"obs": torch.zeros(1, 2, 1), "actions": torch.tensor([[0, 1]])}
+    assert advantage_gap(_stack(target), batch).tolist() == [[0.0, 2.0]]  # the best action loses nothing
+
+
+def test_advantage_learning_widens_the_action_gap_of_a_one_state_bandit():
+    """One state, rewards 1 and 0.9, episodes of one step: DQN's gap is 0.1, advantage learning's 0.1 / (1 - alpha)."""
+    gaps = {}
+    for alpha in (0.0, 0.5):
+        torch.manual_seed(0)
+        online = _stack(q_network(1, 2, hidden_sizes=()))
+        target = _stack(q_network(1, 2, hidden_sizes=()))
+        opt = torch.optim.Adam(online.parameters, lr=0.05)
+        batch = {"obs": torch.ones(1, 64, 1), "actions": torch.arange(64).remainder(2)[None],
+                 "rewards": torch.where(torch.arange(64).remainder(2) == 0, 1.0, 0.9)[None],
+                 "dones": torch.ones(1, 64), "next_obs": torch.ones(1, 64, 1)}
+        for step in range(800):
+            dqn_update(online, target, opt, batch, 0.9, 10.0, advantage_alpha=alpha)
+            if step % 10 == 0:
+                target.copy_from(online)
+        with torch.no_grad():
+            q = online(torch.ones(1, 1, 1))[0, 0]
+        gaps[alpha] = float(q[0] - q[1])
+    assert gaps[0.0] == pytest.approx(0.1, abs=0.01)
+    assert gaps[0.5] == pytest.approx(0.2, abs=0.02)

@@ -22,6 +22,7 @@ from typing import Any
 
 from . import seeds
 from .agents import DQNConfig, GreedyAgent, checkpoint, train_seeds
+from .agents.config import normal_config
 from .agents.runs import check_runs
 from .evaluation import run_episodes_together
 from .files import write_file_atomic, write_text_atomic
@@ -73,7 +74,7 @@ def finished_selection(run_dir: Path, cfg: DQNConfig) -> dict[str, Any] | None:
         _, config, _ = checkpoint.read_model(selected)
     except (OSError, ValueError, KeyError, TypeError):  # missing, garbled, truncated, not ours
         return None
-    return summary if whole and not checkpoint.config_diff(config, cfg.to_dict()) else None
+    return summary if whole and not checkpoint.config_diff(normal_config(config), cfg.to_dict()) else None
 
 
 def _select(cfgs: list[DQNConfig], run_dirs: list[Path]) -> list[dict[str, Any]]:

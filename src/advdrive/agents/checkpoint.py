@@ -35,6 +35,7 @@ from safetensors.numpy import save_file as save_numpy
 from safetensors.torch import save_file as save_torch
 
 from ..files import check_writable, write_file_atomic, write_text_atomic
+from .config import normal_config
 
 MODEL_FORMAT = "advdrive-dqn-1"  # the model file's layout: an nn.Sequential state dict (unchanged since v1)
 STATE_FORMAT = "advdrive-dqn-state-2"  # one learner's named arrays (2: the stacked trainer)
@@ -122,7 +123,8 @@ def check_selected_model(run_dir: Path, config: dict[str, Any]) -> None:
                  if (d / MODEL_FILE).is_file()), None)
     if last is None:
         return
-    diff = config_diff(_config_of(last, _read(last, "pt", MODEL_FORMAT, prefixes=())[1]), config)
+    diff = config_diff(normal_config(_config_of(last, _read(last, "pt", MODEL_FORMAT, prefixes=())[1])),
+                       normal_config(config))
     if diff:
         fields = ", ".join(f"{k}: run {a!r}, model {b!r}" for k, (a, b) in diff.items())
         raise CheckpointError(f"{run_dir / SELECTED_FILE} is not this run's model ({fields}); remove it and "

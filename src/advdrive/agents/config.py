@@ -80,6 +80,8 @@ class DQNConfig:
     prioritized_replay: bool = setting(False, doc="Schaul et al. 2016: replay in proportion to |TD error| ** alpha")
     priority_alpha: float = setting(0.6, 0.0, 1.0, "Schaul et al.'s proportional variant")
     priority_beta: float = setting(0.4, 0.0, 1.0, "importance-sampling exponent at the start, annealed to 1")
+    advantage_alpha: float = setting(0.0, 0.0, 0.99, "Bellemare et al. 2016, advantage learning: the target minus "
+                                                     "alpha * (max_b Q(s, b) - Q(s, a)), by the target net; 0: off")
     snapshot_every: int = setting(0, 0, doc="training episodes between snapshots for checkpoint selection; 0: none")
     select_episodes: int = setting(200, 1, doc="episodes per snapshot on the selection seeds (advdrive.selection)")
     scenario: ScenarioConfig = setting(default_factory=ScenarioConfig)

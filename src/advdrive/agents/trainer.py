@@ -181,7 +181,7 @@ class Trainer:
         batch = sample_stacked([learner.replay for learner in learners], [learner.rng for learner in learners],
                                cfg.batch_size, cfg.n_step, cfg.gamma, betas)
         _, td_abs = dqn_update(self.online, self.target, self.optimizer, batch, cfg.gamma, cfg.max_grad_norm,
-                               cfg.double_dqn)
+                               cfg.double_dqn, cfg.advantage_alpha)
         if betas is not None:
             for k, learner in enumerate(self.learners):
                 learner.replay.update_priorities(batch["rows"][k].numpy(), batch["envs"][k].numpy(),

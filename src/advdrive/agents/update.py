@@ -41,11 +41,21 @@ def td_targets(target: StackedQ, batch: dict[str, torch.Tensor], gamma: float,
     return batch["rewards"] + discount * (1.0 - batch["dones"]) * next_q
 
 
+def advantage_gap(target: StackedQ, batch: dict[str, torch.Tensor]) -> torch.Tensor:
+    """max_b Q_target(s, b) - Q_target(s, a) for each transition's own state and action; (K, B).
+    Advantage learning (Bellemare et al. 2016) subtracts alpha times it from the target: the actions
+    not taken lose value, so the gap between the best action and the others grows by 1 / (1 - alpha)."""
+    with torch.no_grad():
+        q = target(batch["obs"])
+        return q.max(dim=2).values - q.gather(2, batch["actions"].unsqueeze(2)).squeeze(2)
+
+
 def dqn_update(online: StackedQ, target: StackedQ, optimizer: torch.optim.Optimizer,
                batch: dict[str, torch.Tensor], gamma: float, max_grad_norm: float,
-               double: bool = False) -> tuple[torch.Tensor, torch.Tensor]:
+               double: bool = False, advantage_alpha: float = 0.0) -> tuple[torch.Tensor, torch.Tensor]:
     """One gradient step of every learner on the Huber loss between Q(s, a) and its TD target
-    (each transition weighed by ``batch["weights"]`` when the batch has them: prioritised replay).
+    (each transition weighed by ``batch["weights"]`` when the batch has them: prioritised replay;
+    with ``advantage_alpha``, the advantage-learning target: :func:`advantage_gap`).
 
     The loss summed over learners has, for learner k, exactly the gradient of its own mean loss;
     the gradient norm is clipped per learner (as ``clip_grad_norm_`` does for one network) and
@@ -53,6 +63,8 @@ def dqn_update(online: StackedQ, target: StackedQ, optimizer: torch.optim.Optimi
     and the (K, B) absolute TD errors."""
     q_taken = online(batch["obs"]).gather(2, batch["actions"].unsqueeze(2)).squeeze(2)
     y = td_targets(target, batch, gamma, online if double else None)
+    if advantage_alpha > 0.0:
+        y = y - advantage_alpha * advantage_gap(target, batch)
     per_transition = F.smooth_l1_loss(q_taken, y, reduction="none")
     if "weights" in batch:
         per_transition = per_transition * batch["weights"]

@@ -55,6 +55,15 @@ ARMS: dict[str, dict] = {
     # the lane-change duration: 20 and 40 simulator steps instead of 10 (ego and adversaries alike)
     "lateral20": {"scenario": {"lateral_speed_mps": 11.25}},
     "lateral40": {"scenario": {"lateral_speed_mps": 5.625}},
+    # issue 19: one decision per simulator step (the paper's 16 ms) with the motion channel; returns over a
+    # horizon that spans a lane change (10 steps) and action-gap-increasing targets (advantage learning)
+    "motion_nstep8": {"n_step": 8, "buffer_size": 500_000, "scenario": {"grid_motion_channel": True}},
+    "motion_nstep24_gamma999": {"n_step": 24, "gamma": 0.999, "buffer_size": 500_000,
+                                "scenario": {"grid_motion_channel": True}},
+    "motion_nstep3_al": {"n_step": 3, "advantage_alpha": 0.9, "buffer_size": 500_000,
+                         "scenario": {"grid_motion_channel": True}},
+    "motion_nstep8_al": {"n_step": 8, "advantage_alpha": 0.9, "buffer_size": 500_000,
+                         "scenario": {"grid_motion_channel": True}},
 }
 DEFAULT_ARMS = "baseline,interval4,interval8,double,dueling,n_step3,polyak,combo"
 METRICS = ("collision", "success", "safety", "timeout")
