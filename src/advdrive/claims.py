@@ -83,15 +83,24 @@ def _claim2(evaluations: dict[str, list[dict[str, Any]]]) -> list[dict[str, Any]
                        f"{other} at test", "comparison": f"{ours} vs {other}", "metric": f"test {metric} %",
                        "ours": stats.describe([100 * m.mean() for m in mine], stats.PERCENT),
                        "other": stats.describe([100 * t.mean() for t in theirs], stats.PERCENT)}
-                if other in PLANNERS:  # a planner is one run; every seed of ours met its episodes
-                    test = stats.compare_paired(mine, theirs)
+                if other in PLANNERS and _shared_episodes(evaluations[ours] + evaluations[other]):
+                    test = stats.compare_paired(mine, theirs)  # a planner is one run; every seed met its episodes
                     row["mcnemar"] = test["mcnemar"]
+                elif other in PLANNERS:  # results made before paired episodes (issue 18)
+                    test = stats.compare_to_rate([100 * m.mean() for m in mine], 100 * np.mean(theirs))
                 else:
                     test = stats.compare_over_seeds([100 * m.mean() for m in mine], [100 * t.mean() for t in theirs])
                     row["probability_of_improvement"] = _poi([better * 100 * m.mean() for m in mine],
                                                              [better * 100 * t.mean() for t in theirs])
                 out.append({**row, **_test_fields(test), "verdict": verdict(test["difference"], test["p"], better)})
     return out
+
+
+def _shared_episodes(evaluations: list[dict[str, Any]]) -> bool:
+    """Whether every evaluation drove the same episodes (their per-episode env seeds; results written
+    before issue 18 have none)."""
+    seeds_of = [e["per_episode"].get("seed") for e in evaluations]
+    return all(s is not None and s == seeds_of[0] for s in seeds_of)
 
 
 def _test_fields(test: dict[str, Any]) -> dict[str, Any]:
@@ -121,8 +130,8 @@ def _poi(a: list[float], b: list[float]) -> dict[str, Any] | None:
 def markdown(found: dict[str, Any]) -> str:
     code = found.get("code") or {}
     lines = [f"# The paper's claims on `{found['results']}`", "",
-             f"{found['seeds']} training seed(s) per agent, preset {found['preset']}; made by `advdrive claims` "
-             f"(advdrive {code.get('package')}, commit {code.get('commit')}). Each row: our mean over seeds "
+             f"{found['seeds']} training seed(s) per agent, preset {found['preset'] or '(not recorded)'}; results made "
+             f"by {_made_by(code)}. Each row: our mean over seeds "
              "[95% t interval], the other's, the difference [95% interval], the test and its p-value; verdict at "
              f"p < {ALPHA}.", "",
              "| claim | comparison | metric | ours | other | difference | test | p | verdict |",
@@ -137,6 +146,12 @@ def markdown(found: dict[str, Any]) -> str:
                      f"{stats.format_mean(c['other'])} | {c['difference']:+.1f} [{low:+.1f}, {high:+.1f}] | "
                      f"{c['test']}{extra} | {c['p']:.2g} | **{c['verdict']}** |")
     return "\n".join(lines) + "\n"
+
+
+def _made_by(code: dict[str, Any]) -> str:
+    if not code.get("commit"):
+        return "code that did not record its version (before issue 18)"
+    return f"advdrive {code['package']}, commit {code['commit'][:10]}{' with local changes' if code.get('dirty') else ''}"
 
 
 def _json_safe(obj: Any) -> Any:

@@ -165,6 +165,19 @@ def compare_paired(a_by_seed: Sequence[Sequence[bool]], b_by_seed: Sequence[Sequ
             "mcnemar": mcnemar(np.concatenate(a), np.concatenate(b))}
 
 
+def compare_to_rate(a: Sequence[float], rate: float) -> dict[str, Any]:
+    """``mean(a) - rate`` where ``rate`` is one run's (a planner's) and the episodes are not shared: the
+    Student t interval and one-sample t-test over ``a``'s training seeds (the planner's own sampling
+    error, a Wilson interval of a few points over 1,000 episodes, is not in it)."""
+    x = np.asarray(a, dtype=float)
+    out = {"difference": float(x.mean() - rate), "n": [int(x.size), 1],
+           "test": "one-sample t-test over training seeds against the planner's rate (episodes not shared)"}
+    if x.size < 2 or np.ptp(x) == 0:
+        return {**out, "low": math.nan, "high": math.nan, "p": math.nan}
+    low, high = mean_interval(x - rate)
+    return {**out, "low": low, "high": high, "p": float(st.ttest_1samp(x, rate).pvalue)}
+
+
 def probability_of_improvement(a: Sequence[float], b: Sequence[float]) -> float:
     """P(a seed of ``a`` scores above a seed of ``b``), ties counting half (rliable's, Agarwal et al. 2021)."""
     return float(st.mannwhitneyu(a, b).statistic / (len(a) * len(b)))

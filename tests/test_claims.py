@@ -1,0 +1,71 @@
+"""`advdrive claims` on hand-built reproduce folders with known answers: the verdicts, the named tests,
+paired tests only where the episodes are shared."""
+
+import csv
+import json
+
+import numpy as np
+import pytest
+
+from advdrive.claims import claims
+
+
+def _evaluation(outcomes: list[str], seeds: list[int] | None) -> dict:
+    per_episode = {"outcome": outcomes}
+    if seeds is not None:
+        per_episode["seed"] = seeds
+    return {"per_episode": per_episode}
+
+
+def _folder(tmp_path, collisions: dict[str, list[int]], paired: bool = True, episodes: int = 200):
+    """Per method a collision count per seed; the rest of the episodes are successes."""
+    rng = np.random.default_rng(0)
+    seeds = list(range(10_000, 10_000 + episodes)) if paired else None
+    evaluations = {}
+    for method, counts in collisions.items():
+        runs = []
+        for count in counts:
+            outcome = np.array(["success"] * episodes, dtype=object)
+            outcome[rng.choice(episodes, count, replace=False)] = "collision"
+            runs.append(_evaluation(list(outcome), seeds))
+        evaluations[method] = runs
+    (tmp_path / "evaluations.json").write_text(json.dumps(evaluations))
+    (tmp_path / "table1.json").write_text(json.dumps({"seeds": 5, "preset": {"name": "tuned"}}))
+    with open(tmp_path / "figure2.csv", "w", newline="") as f:
+        w = csv.writer(f)
+        w.writerow(["agent", "seed", "block", "episodes", "collision_rate", "mean_reward", "planner_fraction"])
+        for agent, level in (("ours-p1", 0.1), ("primitive", 0.3)):
+            for seed in range(5):
+                for block in range(1, 41):
+                    w.writerow([agent, seed, block, 50 * block, level + 0.01 * seed, 0, 0])
+    return tmp_path
+
+
+def test_a_clear_difference_is_reproduced_and_a_reversed_one_says_so(tmp_path):
+    found = claims(_folder(tmp_path, {"ours-p1": [4, 6, 5, 7, 3], "primitive": [30, 34, 28, 31, 33],
+                                      "p3": [2]}))
+    rows = {(c["claim"], c["comparison"], c["metric"]): c for c in found["claims"]}
+    early = rows[(1, "ours-p1 vs primitive", "training collision % over the first 1,000 episodes")]
+    assert early["verdict"] == "reproduced" and early["difference"] == pytest.approx(-20.0)
+    assert "Welch" in early["test"]
+    versus_primitive = rows[(2, "ours-p1 vs primitive", "test collision %")]
+    assert versus_primitive["verdict"] == "reproduced" and versus_primitive["p"] < 0.001
+    versus_p3 = rows[(2, "ours-p1 vs p3", "test collision %")]  # p3 collides less: the claim is reversed
+    assert versus_p3["verdict"] == "reversed" and "paired" in versus_p3["test"]
+    assert versus_p3["mcnemar"]["pairs"] == 5 * 200
+    assert (tmp_path / "claims.md").read_text().count("| 2 |") == 4  # collision and success, two others
+    assert json.loads((tmp_path / "claims.json").read_text())["claims"][0]["claim"] == 1
+
+
+def test_a_difference_within_the_noise_is_not_shown(tmp_path):
+    found = claims(_folder(tmp_path, {"ours-p1": [20, 26, 22, 30, 18], "primitive": [24, 21, 27, 19, 25]}))
+    row = next(c for c in found["claims"] if c["metric"] == "test collision %")
+    assert row["verdict"] == "not shown" and row["p"] > 0.3
+
+
+def test_episodes_that_were_not_shared_get_no_paired_test(tmp_path):
+    """Results made before paired episodes (no per-episode seeds): a planner is compared as a fixed rate."""
+    found = claims(_folder(tmp_path, {"ours-p1": [4, 6, 5, 7, 3], "p3": [40]}, paired=False))
+    row = next(c for c in found["claims"] if c["comparison"] == "ours-p1 vs p3" and c["metric"] == "test collision %")
+    assert "mcnemar" not in row and "not shared" in row["test"]
+    assert row["difference"] == pytest.approx(2.5 - 20.0) and row["verdict"] == "reproduced"
