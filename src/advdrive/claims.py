@@ -151,7 +151,8 @@ def markdown(found: dict[str, Any]) -> str:
 def _made_by(code: dict[str, Any]) -> str:
     if not code.get("commit"):
         return "code that did not record its version (before issue 18)"
-    return f"advdrive {code['package']}, commit {code['commit'][:10]}{' with local changes' if code.get('dirty') else ''}"
+    local = " with local changes" if code.get("dirty") else ""
+    return f"advdrive {code['package']}, commit {code['commit'][:10]}{local}"
 
 
 def _json_safe(obj: Any) -> Any:
