@@ -57,6 +57,14 @@ def summarise(specs: Sequence[JobSpec], results: Results) -> dict[str, Any]:
             "rows": rows, "missing": [s.id for s in specs if results[s.id] is None]}
 
 
+def restate(summary: dict[str, Any]) -> dict[str, Any]:
+    """A summary written with earlier statistics, restated from its per-seed values (nothing rerun)."""
+    rows = [{**row, **{m: stats.describe(row[m]["per_seed"], None if m == "speed" else stats.PERCENT)
+                       for m in METRICS if m in row}} for row in summary["rows"]]
+    fresh = summarise([], {})
+    return {**summary, "statistics": fresh["statistics"], "rows": rows}
+
+
 def summary_markdown(summary: dict[str, Any]) -> str:
     def cell(d: dict[str, Any]) -> str:
         if d["n"] == 0:
