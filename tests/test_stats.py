@@ -73,3 +73,20 @@ def test_a_paired_comparison_against_a_planner_is_over_seeds_of_per_episode_diff
 def test_probability_of_improvement():
     assert stats.probability_of_improvement([3, 4, 5], [1, 2]) == 1.0
     assert stats.probability_of_improvement([1, 2], [1, 2]) == pytest.approx(0.5)
+
+
+def test_the_probability_of_improvement_and_its_interval_are_rliables():
+    import warnings
+
+    from rliable import library as rliable  # in the test extra
+    from rliable import metrics
+
+    a, b = np.array([1.0, 2.0, 3.0, 4.0, 5.0]), np.array([3.0, 4.0, 5.0, 6.0, 7.0])
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        point, interval = rliable.get_interval_estimates(
+            {"x": (a[:, None], b[:, None])}, lambda x, y: np.array([metrics.probability_of_improvement(x, y)]),
+            reps=2000, random_state=np.random.RandomState(0))
+    ours = stats.probability_of_improvement_interval(a, b)
+    assert ours["value"] == pytest.approx(point["x"][0]) == pytest.approx(0.18)
+    assert ours["interval"] == pytest.approx([interval["x"][0][0], interval["x"][1][0]], abs=0.03)

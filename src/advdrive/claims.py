@@ -8,15 +8,14 @@ claim, the comparison, the named test, its p-value, the difference with its inte
   agent (over seeds: Welch) and than each planner (paired: the same test episodes).
 
 A verdict: *reproduced* (the claimed direction, p < 0.05), *reversed* (the other direction, p < 0.05)
-or *not shown* (p >= 0.05). rliable's probability of improvement (with its stratified-bootstrap
-interval) is given beside the agent-against-agent tests (the ``stats`` extra).
+or *not shown* (p >= 0.05). The probability of improvement (Agarwal et al. 2021, with its stratified-
+bootstrap interval) is given beside the agent-against-agent tests.
 """
 
 from __future__ import annotations
 
 import csv
 import json
-import warnings
 from collections import defaultdict
 from pathlib import Path
 from typing import Any
@@ -109,22 +108,8 @@ def _test_fields(test: dict[str, Any]) -> dict[str, Any]:
 
 
 def _poi(a: list[float], b: list[float]) -> dict[str, Any] | None:
-    """rliable's probability of improvement P(a > b) with its stratified-bootstrap 95% interval."""
-    if len(a) < 2 or len(b) < 2:
-        return None
-    try:
-        from rliable import library as rly
-        from rliable import metrics
-    except ImportError:
-        raise ValueError("advdrive claims needs rliable: pip install 'advdrive[stats]'") from None
-    scores = {"pair": (np.array(a)[:, None], np.array(b)[:, None])}
-    with warnings.catch_warnings():  # arch, under rliable, warns that RandomState is old
-        warnings.simplefilter("ignore", FutureWarning)
-        point, interval = rly.get_interval_estimates(
-            scores, lambda x, y: np.array([metrics.probability_of_improvement(x, y)]), reps=2000,
-            random_state=np.random.RandomState(stats.BOOTSTRAP_SEED))
-    return {"value": float(point["pair"][0]), "interval": [float(interval["pair"][0][0]),
-                                                          float(interval["pair"][1][0])]}
+    """The probability of improvement P(a > b) with its stratified-bootstrap 95% interval (advdrive.stats)."""
+    return stats.probability_of_improvement_interval(a, b) if len(a) > 1 and len(b) > 1 else None
 
 
 def markdown(found: dict[str, Any]) -> str:

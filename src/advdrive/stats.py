@@ -1,6 +1,6 @@
 """Every statistic the package reports, in one place (Table 1, sweep summaries, ablations, claims),
 from the field's libraries: SciPy for intervals and tests, rliable (Agarwal et al., 2021; the
-``stats`` extra) for the interquartile mean, probability of improvement and performance profiles.
+``stats`` extra) for performance profiles and sample-efficiency curves.
 
 - :class:`Rate`: a proportion of episodes with its 95% Wilson score interval;
 - over training seeds (one value per seed): the mean with its Student t interval, which covers at its
@@ -181,6 +181,31 @@ def compare_to_rate(a: Sequence[float], rate: float) -> dict[str, Any]:
 def probability_of_improvement(a: Sequence[float], b: Sequence[float]) -> float:
     """P(a seed of ``a`` scores above a seed of ``b``), ties counting half (rliable's, Agarwal et al. 2021)."""
     return float(st.mannwhitneyu(a, b).statistic / (len(a) * len(b)))
+
+
+def _improvement(x: np.ndarray, y: np.ndarray, axis: int = -1) -> np.ndarray:
+    x, y = np.moveaxis(x, axis, -1), np.moveaxis(y, axis, -1)
+    above = (x[..., :, None] > y[..., None, :]).mean(axis=(-2, -1))
+    tied = (x[..., :, None] == y[..., None, :]).mean(axis=(-2, -1))
+    return above + 0.5 * tied
+
+
+def probability_of_improvement_interval(a: Sequence[float], b: Sequence[float]) -> dict[str, Any]:
+    """:func:`probability_of_improvement` with its 95% stratified-bootstrap interval: each method's seeds
+    resampled on their own, as rliable's ``StratifiedBootstrap`` does, here by ``scipy.stats.bootstrap``
+    (rliable's arch-based loop takes about 20 s per comparison at 2,000 resamples, this well under one)."""
+    x, y = np.asarray(a, dtype=float), np.asarray(b, dtype=float)
+    value = probability_of_improvement(x, y)
+    if x.size < 2 or y.size < 2:
+        return {"value": value, "interval": [math.nan, math.nan]}
+    with warnings.catch_warnings():  # a degenerate resample distribution (all 0 or 1) warns; the interval is a point
+        warnings.simplefilter("ignore")
+        res = st.bootstrap((x, y), _improvement, n_resamples=RESAMPLES, method="percentile", vectorized=True,
+                           confidence_level=CONFIDENCE, random_state=np.random.default_rng(BOOTSTRAP_SEED))
+    low, high = res.confidence_interval.low, res.confidence_interval.high
+    if not np.isfinite(low):
+        low = high = value
+    return {"value": value, "interval": [float(low), float(high)]}
 
 
 # ---- a policy's figures from its test results (EvaluationResult.to_dict() of each seed) --------------
