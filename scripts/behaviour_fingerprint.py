@@ -12,10 +12,8 @@ redesign of the modules behind it):
   weights and ``selection.json``;
 - ``stack-primitive-paper``: the same for seeds 0-2 trained stacked in one process (all three runs);
 - ``test-<agent>-tuned``: 200 greedy test episodes of the tuned 300-episode runs (the acting path
-  with a decision interval and, for ours-p1, a planner as an option), as the episodes of each env in
-  order (and the rates, and chosen-action shares). Not the order in which envs finished them: since
-  the redesign an agent acts through the training wrappers, whose decisions fall at the same time in
-  every env, so episodes of different envs finish in another order than before, the same episodes.
+  with a decision interval and, for ours-p1, a planner as an option), in episode order (since issue 18
+  episode i runs from env seed 10,000 + i wherever it runs), with the rates and chosen-action shares.
 
 The record is ``scripts/behaviour_fingerprint.json``: ``expected`` holds the fingerprints of the
 code as it is, ``changes`` every change that was meant to alter some of them (which, from what, and
@@ -57,7 +55,7 @@ def digest_files(*paths: Path) -> str:
 
 def p3_test(work: Path) -> str:
     out = work / "p3.json"
-    assert advdrive(["evaluate", "--policy", "p3", "--episodes", "1000", "--seed", "10000", "--out", str(out)]) == 0
+    assert advdrive(["evaluate", "--policy", "p3", "--episodes", "1000", "--split", "test", "--out", str(out)]) == 0
     result = json.loads(out.read_text())
     return hashlib.sha256(json.dumps([result["per_episode"], result["rates"]], sort_keys=True).encode()).hexdigest()
 
@@ -82,15 +80,14 @@ def agent_test(work: Path, agent: str) -> str:
     run, out = work / f"{agent}-tuned", work / f"{agent}-tuned-test.json"
     if not run.is_dir():
         training_run(work, agent, "tuned")
-    assert advdrive(["evaluate", "--policy", agent, "--checkpoint", str(run), "--episodes", "200", "--seed", "10000",
-                     "--set", "grid_motion_channel=true", "--out", str(out)]) == 0
+    assert advdrive(["evaluate", "--policy", agent, "--checkpoint", str(run), "--episodes", "200", "--split", "test",
+                     "--out", str(out)]) == 0
     result = json.loads(out.read_text())
-    episodes = result["per_episode"]
-    by_env: dict[int, list] = {}
-    for i, env in enumerate(episodes["env"]):
-        by_env.setdefault(env, []).append([episodes[k][i] for k in ("outcome", "length", "mean_speed_kmh", "return")])
-    return hashlib.sha256(json.dumps([sorted(by_env.items()), result["rates"], result["chosen_actions"]],
-                                     sort_keys=True).encode()).hexdigest()
+    episodes = result["per_episode"]  # in episode order (paired episodes: episode i from seed 10,000 + i)
+    rows = [[episodes[k][i] for k in ("seed", "outcome", "length", "mean_speed_kmh", "return")]
+            for i in range(len(episodes["outcome"]))]
+    summary = [rows, result["rates"], result["chosen_actions"]]
+    return hashlib.sha256(json.dumps(summary, sort_keys=True).encode()).hexdigest()
 
 
 def fingerprints(only: list[str] | None) -> dict[str, str]:
