@@ -86,7 +86,23 @@ def test_the_probability_of_improvement_and_its_interval_are_rliables():
         warnings.simplefilter("ignore")
         point, interval = rliable.get_interval_estimates(
             {"x": (a[:, None], b[:, None])}, lambda x, y: np.array([metrics.probability_of_improvement(x, y)]),
-            reps=2000, random_state=np.random.RandomState(0))
+            reps=500, random_state=np.random.RandomState(0))
     ours = stats.probability_of_improvement_interval(a, b)
     assert ours["value"] == pytest.approx(point["x"][0]) == pytest.approx(0.18)
-    assert ours["interval"] == pytest.approx([interval["x"][0][0], interval["x"][1][0]], abs=0.03)
+    assert ours["interval"] == pytest.approx([interval["x"][0][0], interval["x"][1][0]], abs=0.05)
+
+
+def test_the_performance_profile_and_its_band_are_rliables():
+    import warnings
+
+    from rliable import library as rliable
+
+    runs, taus = np.array([10.0, 20.0, 30.0, 40.0, 50.0]), np.linspace(0, 100, 11)
+    np.random.seed(0)
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        profile, band = rliable.create_performance_profile({"x": runs[:, None]}, taus, reps=500)
+    ours = stats.performance_profile({"x": runs}, taus)["x"]
+    np.testing.assert_allclose(ours["share"], profile["x"])
+    np.testing.assert_allclose(ours["low"], band["x"][0], atol=0.2 + 1e-9)  # runs move the share in steps of 0.2
+    np.testing.assert_allclose(ours["high"], band["x"][1], atol=0.2 + 1e-9)

@@ -165,7 +165,7 @@ def curves_csv(curves: list[dict[str, Any]]) -> str:
     return buf.getvalue()
 
 
-# ---- rliable's views: sample efficiency (snapshots' selection scores) and performance profiles -------
+# ---- rliable's views (advdrive.stats): sample efficiency (the snapshots' selection scores), performance profiles
 def selection_curves(selections: dict[str, list[dict[str, Any]]]) -> dict[str, tuple[np.ndarray, np.ndarray]]:
     """Per agent, from each seed's ``selection.json``: the snapshots' training episodes and a
     ``(seeds, snapshots)`` array of their scores (success % - collision % on the selection episodes).
@@ -196,7 +196,7 @@ def sample_efficiency_figure(curves: dict[str, tuple[np.ndarray, np.ndarray]], p
         ax.plot(episodes, b["iqm"], color=f"C{i}", lw=2, label=f"{agent} ({len(scores)} seeds)")
         ax.fill_between(episodes, b["low"], b["high"], color=f"C{i}", alpha=0.2, lw=0)
     ax.set(xlabel="training episodes", ylabel="success % - collision % (greedy, selection episodes)",
-           title="Sample efficiency: IQM over seeds, 95% stratified-bootstrap band")
+           title="Sample efficiency: IQM over seeds, 95% bootstrap band")
     ax.grid(alpha=0.3)
     ax.legend()
     save_figure_atomic(fig, path)
@@ -204,7 +204,7 @@ def sample_efficiency_figure(curves: dict[str, tuple[np.ndarray, np.ndarray]], p
 
 def performance_profile_figure(evals: dict[str, list[EvaluationResult]], path: Path) -> None:
     """Share of runs (training seeds; one per planner) whose test success and collision-free rates exceed
-    each threshold, with 95% stratified-bootstrap bands (rliable's performance profiles)."""
+    each threshold, with 95% bootstrap bands over runs (rliable's performance profiles)."""
     import matplotlib
 
     matplotlib.use("Agg")

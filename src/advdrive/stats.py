@@ -1,6 +1,7 @@
 """Every statistic the package reports, in one place (Table 1, sweep summaries, ablations, claims),
-from the field's libraries: SciPy for intervals and tests, rliable (Agarwal et al., 2021; the
-``stats`` extra) for performance profiles and sample-efficiency curves.
+from SciPy: intervals, tests and bootstraps, including rliable's methods (Agarwal et al., 2021: the
+IQM, probability of improvement, performance profiles, sample-efficiency curves), computed the same
+way as rliable computes them (``tests/test_stats.py`` checks that they agree) and far faster.
 
 - :class:`Rate`: a proportion of episodes with its 95% Wilson score interval;
 - over training seeds (one value per seed): the mean with its Student t interval, which covers at its
@@ -243,45 +244,37 @@ def pooled(evaluations: Sequence[dict[str, Any]]) -> dict[str, Any]:
     return row
 
 
-# ---- rliable (the ``stats`` extra): curves and profiles with stratified-bootstrap bands ------------
-def _rliable():
-    try:
-        from rliable import library, metrics
-    except ImportError:
-        raise ValueError("this needs rliable: pip install 'advdrive[stats]'") from None
-    return library, metrics
-
-
-def _interval_estimates(scores: dict[str, np.ndarray], func) -> tuple[dict, dict]:
-    library, _ = _rliable()
-    with warnings.catch_warnings():  # arch, under rliable, warns that RandomState is old
-        warnings.simplefilter("ignore", FutureWarning)
-        return library.get_interval_estimates(scores, func, reps=2000, confidence_interval_size=CONFIDENCE,
-                                              random_state=np.random.RandomState(BOOTSTRAP_SEED))
-
-
+# ---- curves and profiles over training seeds, with bootstrap bands (rliable's methods, by SciPy) -------
 def sample_efficiency(curves: dict[str, np.ndarray]) -> dict[str, dict[str, np.ndarray]]:
     """Per method, a score at each point of training (``(seeds, points)`` arrays, one row per training
-    seed) -> the IQM over seeds at each point and its 95% stratified-bootstrap band (rliable)."""
-    _, metrics = _rliable()
-    scores = {m: np.asarray(v, dtype=float)[:, None, :] for m, v in curves.items()}  # (runs, 1 task, points)
-    points, bands = _interval_estimates(
-        scores, lambda x: np.array([metrics.aggregate_iqm(x[..., i]) for i in range(x.shape[-1])]))
-    return {m: {"iqm": points[m], "low": bands[m][0], "high": bands[m][1]} for m in curves}
+    seed) -> the IQM over seeds at each point and its 95% bootstrap band over seeds (rliable's
+    sample-efficiency curve; with one task its stratified bootstrap is a bootstrap over runs)."""
+    out = {}
+    for method, scores in curves.items():
+        scores = np.asarray(scores, dtype=float)
+        bands = np.array([iqm_interval(scores[:, i]) for i in range(scores.shape[1])]).reshape(-1, 2)
+        out[method] = {"iqm": np.asarray(iqm(scores, axis=0)), "low": bands[:, 0], "high": bands[:, 1]}
+    return out
 
 
 def performance_profile(scores: dict[str, Sequence[float]], taus: np.ndarray) -> dict[str, dict[str, np.ndarray]]:
     """Per method, the share of its runs scoring above each threshold in ``taus`` (a run's score: one
-    value per training seed), with its 95% stratified-bootstrap band (rliable's performance profile)."""
-    library, _ = _rliable()
-    arrays = {m: np.asarray(v, dtype=float)[:, None] for m, v in scores.items()}
-    state = np.random.get_state()  # rliable draws the profile's resamples from NumPy's global generator
-    np.random.seed(BOOTSTRAP_SEED)
-    try:
-        with warnings.catch_warnings():
-            warnings.simplefilter("ignore", FutureWarning)
-            profiles, bands = library.create_performance_profile(arrays, taus, reps=2000,
-                                                                 confidence_interval_size=CONFIDENCE)
-    finally:
-        np.random.set_state(state)
-    return {m: {"share": profiles[m], "low": bands[m][0], "high": bands[m][1]} for m in scores}
+    value per training seed), with its 95% bootstrap band over runs (rliable's performance profile:
+    ``tests/test_stats.py`` checks the two agree)."""
+    taus = np.asarray(taus, dtype=float)
+
+    def share_above(x: np.ndarray, axis: int = -1) -> np.ndarray:
+        x = np.moveaxis(x, axis, -1)
+        return np.moveaxis((x[..., None, :] > taus[:, None]).mean(axis=-1), -1, 0)  # thresholds first
+
+    out = {}
+    for method, values in scores.items():
+        x = np.asarray(values, dtype=float)
+        share = share_above(x)
+        low, high = share, share
+        if x.size > 1 and np.ptp(x) > 0:
+            res = st.bootstrap((x,), share_above, n_resamples=RESAMPLES, method="percentile", vectorized=True,
+                               confidence_level=CONFIDENCE, random_state=np.random.default_rng(BOOTSTRAP_SEED))
+            low, high = res.confidence_interval.low, res.confidence_interval.high
+        out[method] = {"share": share, "low": np.asarray(low), "high": np.asarray(high)}
+    return out

@@ -98,28 +98,24 @@ def reproduce(*, full: bool = False, seeds: list[int] | None = None, out_dir: st
     write_text_atomic(out_dir / "evaluations.json",  # every test episode, for checking the table
                       json.dumps({m: [r.to_dict() for r in rs] for m, rs in evals.items()}))
     figure2(curves, out_dir / "figure2.png", budget)
-    _rliable_figures(evals, specs, lambda spec: run_dir_of(Path(runs_dir), budget, spec.method, spec.seed,
+    _profile_figures(evals, specs, lambda spec: run_dir_of(Path(runs_dir), budget, spec.method, spec.seed,
                                                             preset_name), out_dir)
     table["wall_s"]["total"] = time.monotonic() - started
     return table
 
 
-def _rliable_figures(evals, specs: list[JobSpec], run_dir, out_dir: Path) -> None:
-    """The performance profile, and the sample-efficiency curve where the runs selected among snapshots
-    (needs the ``stats`` extra: without it, a line says what was left out)."""
+def _profile_figures(evals, specs: list[JobSpec], run_dir, out_dir: Path) -> None:
+    """The performance profile, and the sample-efficiency curve where the runs selected among snapshots."""
     selections: dict[str, list[dict[str, Any]]] = {}
     for spec in sorted((s for s in specs if s.learns), key=lambda s: (s.method, s.seed)):
         path = run_dir(spec) / "selection.json"
         if path.exists():
             selections.setdefault(spec.method, []).append(json.loads(path.read_text()))
-    try:
-        performance_profile_figure(evals, out_dir / "performance_profile.png")
-        curves = selection_curves(selections)
-        if curves:
-            write_text_atomic(out_dir / "sample_efficiency.csv", sample_efficiency_csv(curves))
-            sample_efficiency_figure(curves, out_dir / "sample_efficiency.png")
-    except ValueError as e:  # rliable missing
-        print(f"performance profile and sample-efficiency figures left out: {e}")
+    performance_profile_figure(evals, out_dir / "performance_profile.png")
+    curves = selection_curves(selections)
+    if curves:
+        write_text_atomic(out_dir / "sample_efficiency.csv", sample_efficiency_csv(curves))
+        sample_efficiency_figure(curves, out_dir / "sample_efficiency.png")
 
 
 def _provenance(specs: list[JobSpec], scenario: ScenarioConfig, runs_dir: str | Path, budget: Budget,
