@@ -69,3 +69,17 @@ def test_episodes_that_were_not_shared_get_no_paired_test(tmp_path):
     row = next(c for c in found["claims"] if c["comparison"] == "ours-p1 vs p3" and c["metric"] == "test collision %")
     assert "mcnemar" not in row and "not shared" in row["test"]
     assert row["difference"] == pytest.approx(2.5 - 20.0) and row["verdict"] == "reproduced"
+
+
+def test_claim_1_as_sample_efficiency_reads_the_snapshots_greedy_scores(tmp_path):
+    folder = _folder(tmp_path, {"ours-p1": [4, 6, 5, 7, 3], "primitive": [30, 34, 28, 31, 33]})
+    with open(folder / "sample_efficiency.csv", "w", newline="") as f:
+        w = csv.writer(f)
+        w.writerow(["agent", "seed_index", "episodes", "score"])
+        for agent, level in (("ours-p1", 40.0), ("primitive", 60.0)):  # ours-p1's snapshots score lower
+            for seed in range(5):
+                w.writerows([agent, seed, 500 * k, level + seed + k] for k in range(1, 21))
+    rows = [c for c in claims(folder)["claims"] if c["metric"].startswith("greedy")]
+    assert [r["metric"] for r in rows] == ["greedy success - collision % over all of training",
+                                           "greedy success - collision % over the first 1,000 episodes"]
+    assert all(r["verdict"] == "reversed" and r["difference"] == pytest.approx(-20.0) for r in rows)

@@ -3,7 +3,8 @@ claim, the comparison, the named test, its p-value, the difference with its inte
 
 - **Claim 1** (sec. 4.2, Figure 2): "our approach learns much faster". As the paper measures it, the
   training collision rate per block of 50 episodes: per training seed its mean over all of training
-  (the area under the Figure 2 curve) and over the first 1,000 episodes, compared over seeds.
+  (the area under the Figure 2 curve) and over the first 1,000 episodes, compared over seeds; and, where
+  the runs took snapshots, as sample efficiency: the snapshots' greedy score on the selection episodes.
 - **Claim 2** (Table 1): the agent with options collides less and succeeds more than the primitive
   agent (over seeds: Welch) and than each planner (paired: the same test episodes).
 
@@ -40,7 +41,8 @@ def claims(results_dir: str | Path) -> dict[str, Any]:
     curves = _training_curves(results_dir / "figure2.csv")
     found = {"results": str(results_dir), "seeds": table.get("seeds"), "preset": table.get("preset", {}).get("name"),
              "scenario": table.get("scenario"), "code": table.get("code"), "alpha": ALPHA,
-             "claims": [*_claim1(curves), *_claim2(evaluations)]}
+             "claims": [*_claim1(curves), *_claim1_greedy(results_dir / "sample_efficiency.csv"),
+                        *_claim2(evaluations)]}
     write_text_atomic(results_dir / "claims.json", json.dumps(_json_safe(found), indent=2))
     write_text_atomic(results_dir / "claims.md", markdown(found))
     return found
@@ -68,6 +70,31 @@ def _claim1(curves: dict[str, dict[int, list[tuple[int, float]]]]) -> list[dict[
                         **_test_fields(test), "verdict": verdict(test["difference"], test["p"], -1),
                         "probability_of_improvement": _poi([-v for v in per_seed[ours]],
                                                            [-v for v in per_seed["primitive"]])})
+    return out
+
+
+def _claim1_greedy(path: Path) -> list[dict[str, Any]]:
+    """Claim 1 as sample efficiency: each seed's greedy score (success % - collision % on the selection
+    episodes) averaged over its snapshots, i.e. the area under the sample-efficiency curve, over all of
+    training and over the snapshots of the first 1,000 episodes (runs with checkpoint selection only)."""
+    if not path.is_file():
+        return []
+    scores: dict = defaultdict(lambda: defaultdict(list))
+    with path.open() as f:
+        for row in csv.DictReader(f):
+            scores[row["agent"]][int(row["seed_index"])].append((int(row["episodes"]), float(row["score"])))
+    out = []
+    for ours in (a for a in OURS if a in scores and "primitive" in scores):
+        for span, upto in (("over all of training", None), (f"over the first {EARLY_EPISODES:,} episodes",
+                                                               EARLY_EPISODES)):
+            per_seed = {agent: [np.mean([v for e, v in points if upto is None or e <= upto])
+                                for points in scores[agent].values()] for agent in (ours, "primitive")}
+            test = stats.compare_over_seeds(per_seed[ours], per_seed["primitive"])
+            out.append({"claim": 1, "statement": "learns faster: a higher greedy score of the snapshots",
+                        "comparison": f"{ours} vs primitive", "metric": f"greedy success - collision % {span}",
+                        "ours": stats.describe(per_seed[ours]), "other": stats.describe(per_seed["primitive"]),
+                        **_test_fields(test), "verdict": verdict(test["difference"], test["p"], 1),
+                        "probability_of_improvement": _poi(per_seed[ours], per_seed["primitive"])})
     return out
 
 
