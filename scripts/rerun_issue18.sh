@@ -6,7 +6,7 @@ export SDL_VIDEODRIVER=dummy
 mkdir -p logs
 case $1 in
   full) out=results/full; args=(--full --seeds 5 --runs runs/rerun18 --out $out) ;;
-  tuned) out=results/tuned; args=(--full --seeds 10 --group-size 3 --preset tuned --runs runs/rerun18 --out $out) ;;
+  tuned) out=results/tuned; args=(--full --seeds ${SEEDS:-10} --group-size 3 --preset tuned --runs runs/rerun18 --out $out) ;;
   tuned-no-adversary) out=results/tuned-no-adversary
      args=(--full --seeds 5 --preset tuned --set adversary_lane_change_prob=0 --workers 1 --runs runs/rerun18-p0 --out $out) ;;
   *) echo "usage: $0 full|tuned|tuned-no-adversary" >&2; exit 2 ;;
