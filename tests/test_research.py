@@ -77,13 +77,15 @@ def test_every_ablation_arm_builds_valid_specs():
                            split="validation", **ablation.arm_options(arm))
         assert all(s.dqn_config() for s in specs)
     assert set(ablation.DEFAULT_ARMS.split(",")) <= set(ablation.ARMS)
+    assert set(ablation.REFERENCE) | set(ablation.REFERENCE.values()) <= set(ablation.ARMS)
 
 
 def test_the_ablation_summary_is_over_the_seeds_of_each_cell(tmp_path):
     for seed, collided in enumerate((2, 4, 6)):
         rates = {o: {"rate": 0.0} for o in ablation.METRICS}
         rates["collision"]["rate"] = collided / 100
-        result = {"spec": {"method": "primitive", "adversary_prob": 0.0, "split": "validation", "train_episodes": 9},
+        result = {"spec": {"method": "primitive", "adversary_prob": 0.0, "split": "validation", "train_episodes": 9,
+                           "seed": seed},
                   "evaluation": {"rates": rates, "mean_length_steps": 80.0 * 8}}
         path = tmp_path / "interval8" / "results" / "primitive" / "p0" / f"seed{seed}.json"
         path.parent.mkdir(parents=True, exist_ok=True)
@@ -93,6 +95,27 @@ def test_the_ablation_summary_is_over_the_seeds_of_each_cell(tmp_path):
     assert row["seeds"] == 3 and row["collision"]["mean"] == pytest.approx(4.0)
     assert row["decisions_per_episode"]["mean"] == pytest.approx(80.0)  # steps / the arm's decision interval
     assert "| interval8 | primitive | 0 | 3 |" in ablation.markdown(summary, 9, 5)
+
+
+def test_arms_that_met_the_same_episodes_are_compared_paired_against_their_reference(tmp_path):
+    # tuned_i1 is set against tuned; seed s of each collides on episodes [0, c) of the same 10 episodes
+    for arm, collided in (("tuned", (1, 2, 3)), ("tuned_i1", (4, 6, 8))):
+        for seed, c in enumerate(collided):
+            outcome = ["collision"] * c + ["success"] * (10 - c)
+            rates = {o: {"rate": outcome.count(o) / 10} for o in ablation.METRICS}
+            result = {"spec": {"method": "ours-p1", "adversary_prob": 0.0, "split": "validation", "train_episodes": 9,
+                               "seed": seed},
+                      "evaluation": {"rates": rates, "mean_length_steps": 80.0,
+                                     "per_episode": {"seed": list(range(2_000_000, 2_000_010)), "outcome": outcome}}}
+            path = tmp_path / arm / "results" / "ours-p1" / "p0" / f"seed{seed}.json"
+            path.parent.mkdir(parents=True, exist_ok=True)
+            path.write_text(json.dumps(result))
+    tuned, i1 = ablation.summarise(tmp_path, ["tuned", "tuned_i1"])["rows"]
+    assert "vs_baseline" not in tuned and i1["reference"] == "tuned"
+    test = i1["vs_baseline"]["collision"]
+    assert test["test"].startswith("paired") and test["per_seed"] == pytest.approx([30.0, 40.0, 50.0])
+    assert test["difference"] == pytest.approx(40.0) and test["mcnemar"]["only_a"] == 12
+    assert i1["vs_baseline"]["success"]["difference"] == pytest.approx(-40.0)
 
 
 def test_a_restated_summary_has_t_intervals_and_each_arm_against_its_baseline():

@@ -9,8 +9,16 @@ from __future__ import annotations
 import json
 from pathlib import Path
 
+import numpy as np
+
+from ..agents.config import PRESETS
 from ..config import ScenarioConfig
-from ..stats import PERCENT, compare_over_seeds, describe, format_mean
+from ..stats import PERCENT, compare_over_seeds, compare_paired, describe, format_mean
+
+
+def _tuned(**hp) -> dict:
+    return {**PRESETS["tuned"], **hp}
+
 
 # arm -> DQNConfig overrides; "baseline" is the paper's preset
 ARMS: dict[str, dict] = {
@@ -55,16 +63,24 @@ ARMS: dict[str, dict] = {
     # the lane-change duration: 20 and 40 simulator steps instead of 10 (ego and adversaries alike)
     "lateral20": {"scenario": {"lateral_speed_mps": 11.25}},
     "lateral40": {"scenario": {"lateral_speed_mps": 5.625}},
-    # issue 19: one decision per simulator step (the paper's 16 ms) with the motion channel; returns over a
-    # horizon that spans a lane change (10 steps) and action-gap-increasing targets (advantage learning)
-    "motion_nstep8": {"n_step": 8, "buffer_size": 500_000, "scenario": {"grid_motion_channel": True}},
-    "motion_nstep24_gamma999": {"n_step": 24, "gamma": 0.999, "buffer_size": 500_000,
-                                "scenario": {"grid_motion_channel": True}},
-    "motion_nstep3_al": {"n_step": 3, "advantage_alpha": 0.9, "buffer_size": 500_000,
-                         "scenario": {"grid_motion_channel": True}},
-    "motion_nstep8_al": {"n_step": 8, "advantage_alpha": 0.9, "buffer_size": 500_000,
-                         "scenario": {"grid_motion_channel": True}},
 }
+# issue 19: the tuned preset (interval 8, 3-step returns, motion channel, a snapshot every 500 episodes) at one
+# decision per simulator step, the paper's 16 ms. At interval 8 a decision's gamma 0.99 spans 128 ms; per
+# simulator step the same horizon is 0.99 ** (1 / 8) = 0.99874, and 24 steps are interval 8's 3-step return.
+ARMS |= {
+    "tuned": _tuned(),
+    "tuned_i1": _tuned(decision_interval=1),
+    "tuned_i1_nstep8": _tuned(decision_interval=1, n_step=8),
+    "tuned_i1_nstep24_gamma999": _tuned(decision_interval=1, n_step=24, gamma=0.999),
+    "tuned_i1_nstep24_gamma9987": _tuned(decision_interval=1, n_step=24, gamma=0.99874),
+    # the action gap: advantage learning (Bellemare et al. 2016) widens it 1 / (1 - alpha) = 10x
+    "tuned_i1_nstep24_gamma9987_al": _tuned(decision_interval=1, n_step=24, gamma=0.99874, advantage_alpha=0.9),
+    # the update rate per simulated second: interval 8's (a gradient step per 32 steps, a target copy per 800)
+    "tuned_i1_nstep24_gamma9987_slow": _tuned(decision_interval=1, n_step=24, gamma=0.99874, train_frequency=32,
+                                              target_update_steps=800),
+}
+# the arm each arm is set against (the paper's preset unless named here)
+REFERENCE = {arm: "tuned_i1" for arm in ARMS if arm.startswith("tuned_i1_")} | {"tuned_i1": "tuned"}
 DEFAULT_ARMS = "baseline,interval4,interval8,double,dueling,n_step3,polyak,combo"
 METRICS = ("collision", "success", "safety", "timeout")
 
@@ -76,8 +92,9 @@ def arm_options(arm: str) -> dict:
 
 
 def summarise(runs: Path, arms: list[str]) -> dict:
-    """Every finished job of every arm so far (all probabilities run, whichever call ran them)."""
-    rows = []
+    """Every finished job of every arm so far (all probabilities run, whichever call ran them); each
+    arm against its reference, paired over the shared validation episodes."""
+    rows, outcomes = [], {}
     for arm in arms:
         by_cell: dict = {}
         for path in sorted((runs / arm / "results").rglob("*.json")):
@@ -88,14 +105,16 @@ def summarise(runs: Path, arms: list[str]) -> dict:
             by_cell.setdefault((spec["method"], spec["adversary_prob"]), []).append(result)
         interval = ARMS[arm].get("decision_interval", 1)
         for (method, prob), results in sorted(by_cell.items()):
-            ev = [r["evaluation"] for r in results]
+            ev = [r["evaluation"] for r in sorted(results, key=lambda r: r["spec"]["seed"])]
             row = {"arm": arm, "hp": ARMS[arm], "method": method, "adversary_prob": prob, "seeds": len(ev),
                    "train_episodes": results[0]["spec"]["train_episodes"]}
             for metric in METRICS:
                 row[metric] = describe([100 * e["rates"][metric]["rate"] for e in ev], PERCENT)
             row["decisions_per_episode"] = describe([e["mean_length_steps"] / interval for e in ev])
             rows.append(row)
-    return with_comparisons({"split": "validation", "rows": rows})
+            if all("per_episode" in e for e in ev):
+                outcomes[_cell(row)] = [e["per_episode"] for e in ev]
+    return with_comparisons({"split": "validation", "rows": rows}, outcomes)
 
 
 def restate(summary: dict) -> dict:
@@ -111,34 +130,52 @@ def restate(summary: dict) -> dict:
     return with_comparisons({**summary, "rows": rows})
 
 
-def with_comparisons(summary: dict) -> dict:
-    """Each arm's collision and success against the baseline arm of the same method and probability
-    (and the same training budget): the difference, its Welch interval and p-value over seeds."""
-    baseline = {(r["method"], r["adversary_prob"], r["train_episodes"]): r for r in summary["rows"]
-                if r["arm"] == "baseline"}
+def _cell(row: dict, arm: str | None = None) -> tuple:
+    return arm or row["arm"], row["method"], row["adversary_prob"], row["train_episodes"]
+
+
+def with_comparisons(summary: dict, outcomes: dict | None = None) -> dict:
+    """Each arm's collision and success against its reference arm (:data:`REFERENCE`) of the same method,
+    probability and training budget: the difference, its interval and p-value. Paired over the episodes
+    (:func:`compare_paired`) where both met the same ones, else Welch's test over seeds."""
+    outcomes = outcomes or {}
+    rows = {_cell(r): r for r in summary["rows"]}
     for row in summary["rows"]:
-        base = baseline.get((row["method"], row["adversary_prob"], row["train_episodes"]))
-        if base is None or row["arm"] == "baseline":
+        reference = REFERENCE.get(row["arm"], "baseline")
+        base = rows.get(_cell(row, reference))
+        if base is None or row["arm"] == reference:
             continue
-        row["vs_baseline"] = {m: compare_over_seeds(row[m]["per_seed"], base[m]["per_seed"])
+        row["reference"] = reference
+        row["vs_baseline"] = {m: _compare(row, base, m, outcomes.get(_cell(row)), outcomes.get(_cell(base)))
                               for m in ("collision", "success")}
     return summary
+
+
+def _compare(row: dict, base: dict, metric: str, mine: list | None, theirs: list | None) -> dict:
+    paired = (mine is not None and theirs is not None and len(mine) == len(theirs)
+              and all(a["seed"] == b["seed"] for a, b in zip(mine, theirs, strict=True)))
+    if not paired:
+        return compare_over_seeds(row[metric]["per_seed"], base[metric]["per_seed"])
+    return compare_paired([np.array(a["outcome"]) == metric for a in mine],
+                          [np.array(b["outcome"]) == metric for b in theirs])
 
 
 def markdown(summary: dict, episodes: int, test_episodes: int) -> str:
     lines = [f"# Learner ablation (validation seeds; {episodes:,} training episodes, {test_episodes} validation "
              "episodes per seed)", "",
-             "Mean over training seeds [95% Student t interval over seeds]; against the baseline arm of the same agent "
-             "and p: the difference [Welch 95% interval] and Welch's two-sided p over seeds. Made by "
+             "Mean over training seeds [95% Student t interval over seeds]; against the reference arm (the paper's "
+             "preset, `baseline`, unless the column names another) of the same agent and p: the difference [95% "
+             "interval] and the two-sided p, paired over the shared validation episodes (a t-test over seeds of the "
+             "per-seed differences) where the arms met the same episodes, else Welch's over seeds. Made by "
              "`scripts/learner_ablation.py`; read in docs/learning.md.", "",
-             "| arm | method | p | seeds | collision % | vs baseline | success % | vs baseline | safety breaking % "
-             "| decisions / episode |",
-             "|---|---|---:|---:|---|---|---|---|---|---:|"]
+             "| arm | method | p | seeds | collision % | vs reference | success % | vs reference | safety breaking % "
+             "| decisions / episode | reference |",
+             "|---|---|---:|---:|---|---|---|---|---|---:|---|"]
     for r in summary["rows"]:
         lines.append(f"| {r['arm']} | {r['method']} | {r['adversary_prob']:g} | {r['seeds']} | "
                      f"{format_mean(r['collision'])} | {_versus(r, 'collision')} | {format_mean(r['success'])} | "
                      f"{_versus(r, 'success')} | {format_mean(r['safety'])} | "
-                     f"{r['decisions_per_episode']['mean']:.0f} |")
+                     f"{r['decisions_per_episode']['mean']:.0f} | {r.get('reference', '')} |")
     return "\n".join(lines) + "\n"
 
 
