@@ -79,8 +79,9 @@ ARMS |= {
     "tuned_i1_nstep24_gamma9987_slow": _tuned(decision_interval=1, n_step=24, gamma=0.99874, train_frequency=32,
                                               target_update_steps=800),
 }
-# the arm each arm is set against (the paper's preset unless named here)
-REFERENCE = {arm: "tuned_i1" for arm in ARMS if arm.startswith("tuned_i1_")} | {"tuned_i1": "tuned"}
+# the arm each arm is set against (the paper's preset unless named here): at 16 ms, the tuned learner at interval 8,
+# the target to match
+REFERENCE = {arm: "tuned" for arm in ARMS if arm.startswith("tuned_i1")}
 DEFAULT_ARMS = "baseline,interval4,interval8,double,dueling,n_step3,polyak,combo"
 METRICS = ("collision", "success", "safety", "timeout")
 
