@@ -78,10 +78,13 @@ ARMS |= {
     # the update rate per simulated second: interval 8's (a gradient step per 32 steps, a target copy per 800)
     "tuned_i1_nstep24_gamma9987_slow": _tuned(decision_interval=1, n_step=24, gamma=0.99874, train_frequency=32,
                                               target_update_steps=800),
+    # the decision-interval axis at the same horizon in simulated time: interval k, n = 24 / k, gamma = 0.99 ** (k / 8)
+    "tuned_i2_nstep12_gamma9975": _tuned(decision_interval=2, n_step=12, gamma=0.99749),
+    "tuned_i4_nstep6_gamma9950": _tuned(decision_interval=4, n_step=6, gamma=0.99499),
 }
 # the arm each arm is set against (the paper's preset unless named here): at 16 ms, the tuned learner at interval 8,
 # the target to match
-REFERENCE = {arm: "tuned" for arm in ARMS if arm.startswith("tuned_i1")}
+REFERENCE = {arm: "tuned" for arm in ARMS if arm.startswith("tuned_i")}
 DEFAULT_ARMS = "baseline,interval4,interval8,double,dueling,n_step3,polyak,combo"
 METRICS = ("collision", "success", "safety", "timeout")
 
@@ -168,7 +171,7 @@ def markdown(summary: dict, episodes: int, test_episodes: int) -> str:
              "preset, `baseline`, unless the column names another) of the same agent and p: the difference [95% "
              "interval] and the two-sided p, paired over the shared validation episodes (a t-test over seeds of the "
              "per-seed differences) where the arms met the same episodes, else Welch's over seeds. Made by "
-             "`scripts/learner_ablation.py`; read in docs/learning.md.", "",
+             "`scripts/learner_ablation.py`; read in docs/learning.md (the issue 19 arms: docs/single-step.md).", "",
              "| arm | method | p | seeds | collision % | vs reference | success % | vs reference | safety breaking % "
              "| decisions / episode | reference |",
              "|---|---|---:|---:|---|---|---|---|---|---:|---|"]
