@@ -57,9 +57,15 @@ def main() -> None:
               f"({time.monotonic() - started:.0f} s)", flush=True)
         for job_id, failure in report.failed.items():
             print(f"  FAILED {job_id}: {failure.error}", flush=True)
-        summary = summarise(runs, [a for a in ARMS if (runs / a).is_dir()])
-        write_text_atomic(out / "summary.json", json.dumps(summary, indent=2))
-        write_text_atomic(out / "summary.md", markdown(summary, args.episodes, args.test_episodes))
+        write_summary(runs, out, args)
+    if not arms:  # --arms "": summarise what RUNS holds
+        write_summary(runs, out, args)
+
+
+def write_summary(runs: Path, out: Path, args: argparse.Namespace) -> None:
+    summary = summarise(runs, [a for a in ARMS if (runs / a).is_dir()])
+    write_text_atomic(out / "summary.json", json.dumps(summary, indent=2))
+    write_text_atomic(out / "summary.md", markdown(summary, args.episodes, args.test_episodes))
 
 
 if __name__ == "__main__":

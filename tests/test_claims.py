@@ -50,6 +50,8 @@ def test_a_clear_difference_is_reproduced_and_a_reversed_one_says_so(tmp_path):
     assert "Welch" in early["test"]
     versus_primitive = rows[(2, "ours-p1 vs primitive", "test collision %")]
     assert versus_primitive["verdict"] == "reproduced" and versus_primitive["p"] < 0.001
+    assert "Welch" in versus_primitive["test"] and versus_primitive["mcnemar"]["pairs"] == 5 * 200
+    assert versus_primitive["probability_of_improvement"]["value"] == pytest.approx(1.0)
     versus_p3 = rows[(2, "ours-p1 vs p3", "test collision %")]  # p3 collides less: the claim is reversed
     assert versus_p3["verdict"] == "reversed" and "paired" in versus_p3["test"]
     assert versus_p3["mcnemar"]["pairs"] == 5 * 200
@@ -69,6 +71,13 @@ def test_episodes_that_were_not_shared_get_no_paired_test(tmp_path):
     row = next(c for c in found["claims"] if c["comparison"] == "ours-p1 vs p3" and c["metric"] == "test collision %")
     assert "mcnemar" not in row and "not shared" in row["test"]
     assert row["difference"] == pytest.approx(2.5 - 20.0) and row["verdict"] == "reproduced"
+
+
+def test_agents_that_met_different_episodes_are_compared_over_seeds(tmp_path):
+    found = claims(_folder(tmp_path, {"ours-p1": [4, 6, 5, 7, 3], "primitive": [30, 34, 28, 31, 33]}, paired=False))
+    row = next(c for c in found["claims"]
+               if c["comparison"] == "ours-p1 vs primitive" and c["metric"] == "test collision %")
+    assert "mcnemar" not in row and "Welch" in row["test"] and row["verdict"] == "reproduced"
 
 
 def test_claim_1_as_sample_efficiency_reads_the_snapshots_greedy_scores(tmp_path):

@@ -97,7 +97,7 @@ def test_the_ablation_summary_is_over_the_seeds_of_each_cell(tmp_path):
     assert "| interval8 | primitive | 0 | 3 |" in ablation.markdown(summary, 9, 5)
 
 
-def test_arms_that_met_the_same_episodes_are_compared_paired_against_their_reference(tmp_path):
+def test_arms_that_met_the_same_episodes_get_a_mcnemar_test_against_their_reference(tmp_path):
     # tuned_i1 is set against tuned; seed s of each collides on episodes [0, c) of the same 10 episodes
     for arm, collided in (("tuned", (1, 2, 3)), ("tuned_i1", (4, 6, 8))):
         for seed, c in enumerate(collided):
@@ -113,8 +113,8 @@ def test_arms_that_met_the_same_episodes_are_compared_paired_against_their_refer
     tuned, i1 = ablation.summarise(tmp_path, ["tuned", "tuned_i1"])["rows"]
     assert "vs_baseline" not in tuned and i1["reference"] == "tuned"
     test = i1["vs_baseline"]["collision"]
-    assert test["test"].startswith("paired") and test["per_seed"] == pytest.approx([30.0, 40.0, 50.0])
-    assert test["difference"] == pytest.approx(40.0) and test["mcnemar"]["only_a"] == 12
+    assert "Welch" in test["test"] and test["difference"] == pytest.approx(40.0)
+    assert test["mcnemar"]["only_a"] == 12 and test["mcnemar"]["only_b"] == 0  # nested collisions: none the other way
     assert i1["vs_baseline"]["success"]["difference"] == pytest.approx(-40.0)
 
 

@@ -109,13 +109,18 @@ def _claim2(evaluations: dict[str, list[dict[str, Any]]]) -> list[dict[str, Any]
                        f"{other} at test", "comparison": f"{ours} vs {other}", "metric": f"test {metric} %",
                        "ours": stats.describe([100 * m.mean() for m in mine], stats.PERCENT),
                        "other": stats.describe([100 * t.mean() for t in theirs], stats.PERCENT)}
-                if other in PLANNERS and _shared_episodes(evaluations[ours] + evaluations[other]):
+                shared = _shared_episodes(evaluations[ours] + evaluations[other])
+                if other in PLANNERS and shared:
                     test = stats.compare_paired(mine, theirs)  # a planner is one run; every seed met its episodes
-                    row["mcnemar"] = test["mcnemar"]
                 elif other in PLANNERS:  # results made before paired episodes (issue 18)
                     test = stats.compare_to_rate([100 * m.mean() for m in mine], 100 * np.mean(theirs))
+                elif shared:
+                    test = stats.compare_learners(mine, theirs)
                 else:
                     test = stats.compare_over_seeds([100 * m.mean() for m in mine], [100 * t.mean() for t in theirs])
+                if "mcnemar" in test:
+                    row["mcnemar"] = test["mcnemar"]
+                if other not in PLANNERS:
                     row["probability_of_improvement"] = _poi([better * 100 * m.mean() for m in mine],
                                                              [better * 100 * t.mean() for t in theirs])
                 out.append({**row, **_test_fields(test), "verdict": verdict(test["difference"], test["p"], better)})

@@ -166,6 +166,19 @@ def compare_paired(a_by_seed: Sequence[Sequence[bool]], b_by_seed: Sequence[Sequ
             "mcnemar": mcnemar(np.concatenate(a), np.concatenate(b))}
 
 
+def compare_learners(a_by_seed: Sequence[Sequence[bool]], b_by_seed: Sequence[Sequence[bool]]) -> dict[str, Any]:
+    """``rate(a) - rate(b)`` in % for two learners whose independent training seeds all drove the same
+    episodes: Welch's test over the per-seed rates (the shared episodes cancel from the difference, so
+    pairing seed with seed would only cost degrees of freedom), and the exact McNemar test over the
+    pairs beside it (seed s of each, the episodes' own evidence)."""
+    a = [np.asarray(s, dtype=bool) for s in a_by_seed]
+    b = [np.asarray(s, dtype=bool) for s in b_by_seed]
+    out = compare_over_seeds([100.0 * x.mean() for x in a], [100.0 * y.mean() for y in b])
+    if len(a) == len(b) and all(x.shape == y.shape for x, y in zip(a, b, strict=True)):
+        out["mcnemar"] = mcnemar(np.concatenate(a), np.concatenate(b))
+    return out
+
+
 def compare_to_rate(a: Sequence[float], rate: float) -> dict[str, Any]:
     """``mean(a) - rate`` where ``rate`` is one run's (a planner's) and the episodes are not shared: the
     Student t interval and one-sample t-test over ``a``'s training seeds (the planner's own sampling

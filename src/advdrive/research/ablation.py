@@ -13,7 +13,7 @@ import numpy as np
 
 from ..agents.config import PRESETS
 from ..config import ScenarioConfig
-from ..stats import PERCENT, compare_over_seeds, compare_paired, describe, format_mean
+from ..stats import PERCENT, compare_learners, compare_over_seeds, describe, format_mean
 
 
 def _tuned(**hp) -> dict:
@@ -140,8 +140,8 @@ def _cell(row: dict, arm: str | None = None) -> tuple:
 
 def with_comparisons(summary: dict, outcomes: dict | None = None) -> dict:
     """Each arm's collision and success against its reference arm (:data:`REFERENCE`) of the same method,
-    probability and training budget: the difference, its interval and p-value. Paired over the episodes
-    (:func:`compare_paired`) where both met the same ones, else Welch's test over seeds."""
+    probability and training budget: the difference, its Welch interval and p-value over seeds, with the
+    exact McNemar test over the episodes where both met the same ones (:func:`compare_learners`)."""
     outcomes = outcomes or {}
     rows = {_cell(r): r for r in summary["rows"]}
     for row in summary["rows"]:
@@ -160,17 +160,17 @@ def _compare(row: dict, base: dict, metric: str, mine: list | None, theirs: list
               and all(a["seed"] == b["seed"] for a, b in zip(mine, theirs, strict=True)))
     if not paired:
         return compare_over_seeds(row[metric]["per_seed"], base[metric]["per_seed"])
-    return compare_paired([np.array(a["outcome"]) == metric for a in mine],
-                          [np.array(b["outcome"]) == metric for b in theirs])
+    return compare_learners([np.array(a["outcome"]) == metric for a in mine],
+                            [np.array(b["outcome"]) == metric for b in theirs])
 
 
 def markdown(summary: dict, episodes: int, test_episodes: int) -> str:
     lines = [f"# Learner ablation (validation seeds; {episodes:,} training episodes, {test_episodes} validation "
              "episodes per seed)", "",
              "Mean over training seeds [95% Student t interval over seeds]; against the reference arm (the paper's "
-             "preset, `baseline`, unless the column names another) of the same agent and p: the difference [95% "
-             "interval] and the two-sided p, paired over the shared validation episodes (a t-test over seeds of the "
-             "per-seed differences) where the arms met the same episodes, else Welch's over seeds. Made by "
+             "preset, `baseline`, unless the column names another) of the same agent and p: the difference [Welch "
+             "95% interval] and Welch's two-sided p over seeds; where the arms met the same validation episodes, "
+             "the exact McNemar p over the episode pairs beside it. Made by "
              "`scripts/learner_ablation.py`; read in docs/learning.md (the issue 19 arms: docs/single-step.md).", "",
              "| arm | method | p | seeds | collision % | vs reference | success % | vs reference | safety breaking % "
              "| decisions / episode | reference |",
@@ -187,4 +187,5 @@ def _versus(row: dict, metric: str) -> str:
     test = row.get("vs_baseline", {}).get(metric)
     if test is None or test["p"] != test["p"]:  # the baseline itself, or no spread to test
         return ""
-    return f"{test['difference']:+.1f} [{test['low']:+.1f}, {test['high']:+.1f}], p = {test['p']:.2g}"
+    mcnemar = f"; McNemar p = {test['mcnemar']['p']:.2g}" if "mcnemar" in test else ""
+    return f"{test['difference']:+.1f} [{test['low']:+.1f}, {test['high']:+.1f}], p = {test['p']:.2g}{mcnemar}"
