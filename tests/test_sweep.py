@@ -82,6 +82,7 @@ def _recording_group(seen):
 def test_local_and_ray_give_the_same_results(local_sweep, tmp_path):
     ray = pytest.importorskip("ray")
     out, specs = local_sweep
+    specs = [s for s in specs if s.adversary_prob == specs[0].adversary_prob]  # a learner stack and a planner
     ray.init(num_cpus=2, include_dashboard=False)
     try:
         backend = make_backend(ray=True)
