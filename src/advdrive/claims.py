@@ -109,7 +109,7 @@ def _claim2(evaluations: dict[str, list[dict[str, Any]]]) -> list[dict[str, Any]
                        f"{other} at test", "comparison": f"{ours} vs {other}", "metric": f"test {metric} %",
                        "ours": stats.describe([100 * m.mean() for m in mine], stats.PERCENT),
                        "other": stats.describe([100 * t.mean() for t in theirs], stats.PERCENT)}
-                shared = _shared_episodes(evaluations[ours] + evaluations[other])
+                shared = stats.shared_episodes(evaluations[ours] + evaluations[other])
                 if other in PLANNERS and shared:
                     test = stats.compare_paired(mine, theirs)  # a planner is one run; every seed met its episodes
                 elif other in PLANNERS:  # results made before paired episodes (issue 18)
@@ -125,13 +125,6 @@ def _claim2(evaluations: dict[str, list[dict[str, Any]]]) -> list[dict[str, Any]
                                                              [better * 100 * t.mean() for t in theirs])
                 out.append({**row, **_test_fields(test), "verdict": verdict(test["difference"], test["p"], better)})
     return out
-
-
-def _shared_episodes(evaluations: list[dict[str, Any]]) -> bool:
-    """Whether every evaluation drove the same episodes (their per-episode env seeds; results written
-    before issue 18 have none)."""
-    seeds_of = [e["per_episode"].get("seed") for e in evaluations]
-    return all(s is not None and s == seeds_of[0] for s in seeds_of)
 
 
 def _test_fields(test: dict[str, Any]) -> dict[str, Any]:

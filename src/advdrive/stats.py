@@ -166,6 +166,13 @@ def compare_paired(a_by_seed: Sequence[Sequence[bool]], b_by_seed: Sequence[Sequ
             "mcnemar": mcnemar(np.concatenate(a), np.concatenate(b))}
 
 
+def shared_episodes(evaluations: Sequence[dict[str, Any]]) -> bool:
+    """Whether every evaluation drove the same episodes (their per-episode env seeds; results written
+    before issue 18 have none)."""
+    seeds_of = [e["per_episode"].get("seed") for e in evaluations]
+    return all(s is not None and s == seeds_of[0] for s in seeds_of)
+
+
 def compare_learners(a_by_seed: Sequence[Sequence[bool]], b_by_seed: Sequence[Sequence[bool]]) -> dict[str, Any]:
     """``rate(a) - rate(b)`` in % for two learners whose independent training seeds all drove the same
     episodes: Welch's test over the per-seed rates (the shared episodes cancel from the difference, so

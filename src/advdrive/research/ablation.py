@@ -13,7 +13,7 @@ import numpy as np
 
 from ..agents.config import PRESETS
 from ..config import ScenarioConfig
-from ..stats import PERCENT, compare_learners, compare_over_seeds, describe, format_mean
+from ..stats import PERCENT, compare_learners, compare_over_seeds, describe, format_mean, shared_episodes
 
 
 def _tuned(**hp) -> dict:
@@ -99,7 +99,7 @@ def arm_options(arm: str) -> dict:
 
 def summarise(runs: Path, arms: list[str]) -> dict:
     """Every finished job of every arm so far (all probabilities run, whichever call ran them); each
-    arm against its reference, paired over the shared validation episodes."""
+    arm against its reference (:func:`with_comparisons`)."""
     rows, outcomes = [], {}
     for arm in arms:
         by_cell: dict = {}
@@ -119,7 +119,7 @@ def summarise(runs: Path, arms: list[str]) -> dict:
             row["decisions_per_episode"] = describe([e["mean_length_steps"] / interval for e in ev])
             rows.append(row)
             if all("per_episode" in e for e in ev):
-                outcomes[_cell(row)] = [e["per_episode"] for e in ev]
+                outcomes[_cell(row)] = ev
     return with_comparisons({"split": "validation", "rows": rows}, outcomes)
 
 
@@ -158,12 +158,10 @@ def with_comparisons(summary: dict, outcomes: dict | None = None) -> dict:
 
 
 def _compare(row: dict, base: dict, metric: str, mine: list | None, theirs: list | None) -> dict:
-    paired = (mine is not None and theirs is not None and len(mine) == len(theirs)
-              and all(a["seed"] == b["seed"] for a, b in zip(mine, theirs, strict=True)))
-    if not paired:
+    if mine is None or theirs is None or len(mine) != len(theirs) or not shared_episodes(mine + theirs):
         return compare_over_seeds(row[metric]["per_seed"], base[metric]["per_seed"])
-    return compare_learners([np.array(a["outcome"]) == metric for a in mine],
-                            [np.array(b["outcome"]) == metric for b in theirs])
+    return compare_learners([np.array(e["per_episode"]["outcome"]) == metric for e in mine],
+                            [np.array(e["per_episode"]["outcome"]) == metric for e in theirs])
 
 
 def markdown(summary: dict, episodes: int, test_episodes: int) -> str:
