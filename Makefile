@@ -17,7 +17,7 @@ run: $(STAMP)
 	$(BIN)/advdrive reproduce
 
 test: $(STAMP)
-	$(BIN)/python -m pytest -q -n 2
+	$(BIN)/python -m pytest -q -n 2 --dist loadgroup
 
 lint: $(STAMP)
 	$(BIN)/ruff check .

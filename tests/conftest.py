@@ -21,3 +21,12 @@ def make_env():
     yield _make
     for env in made:
         env.close()
+
+
+def pytest_collection_modifyitems(items):
+    """Tests that share a module-scoped fixture (a trained run, a finished sweep) go to one xdist worker under
+    ``--dist loadgroup`` (make test), so the fixture is built once per suite, not once per worker."""
+    for item in items:
+        defs = item._fixtureinfo.name2fixturedefs.values()
+        if any(chain[-1].scope == "module" for chain in defs):
+            item.add_marker(pytest.mark.xdist_group(item.module.__name__))
