@@ -153,7 +153,7 @@ STACK_SMALL = dict(episodes=30, buffer_size=2_000, learning_starts=100, num_envs
 
 @pytest.mark.parametrize(("agent", "options"), [
     ("primitive", {}), ("ours-p1", {}), ("ours-p3", {}),
-    ("primitive", {"dueling": True, "target_polyak": 0.01, "hidden_sizes": (16,)}),
+    ("primitive", {"dueling": True, "target_polyak": 0.01, "hidden_sizes": (16,), "munchausen_alpha": 0.9}),
     ("primitive", {"prioritized_replay": True, "n_step": 3, "double_dqn": True}),
 ])
 def test_a_learner_in_a_stack_trains_bit_for_bit_as_it_does_alone(tmp_path, agent, options):
@@ -302,3 +302,44 @@ def test_advantage_learning_widens_the_action_gap_of_a_one_state_bandit():
         gaps[alpha] = float(q[0] - q[1])
     assert gaps[0.0] == pytest.approx(0.1, abs=0.01)
     assert gaps[0.5] == pytest.approx(0.2, abs=0.02)
+
+
+def _two_action_target(q0: float, q1: float):
+    """A target network that values every state at (q0, q1)."""
+    net = q_network(1, 2, hidden_sizes=())
+    with torch.no_grad():
+        net[0].weight.fill_(0.0)
+        net[0].bias.copy_(torch.tensor([q0, q1]))
+    return _stack(net)
+
+
+def test_munchausen_target_of_a_hand_built_state():
+    """Q = (5, 3) everywhere, tau = 1: log pi = (-0.127, -2.127), the second clipped at -1; the soft value
+    is tau * logsumexp(Q / tau) = 5.127. Action 0, r = 1, gamma 0.5, alpha 0.9: 1 - 0.114 + 2.563."""
+    from advdrive.agents.update import munchausen_targets
+
+    batch = {"obs": torch.zeros(1, 3, 1), "next_obs": torch.zeros(1, 3, 1), "actions": torch.tensor([[0, 1, 1]]),
+             "rewards": torch.ones(1, 3), "dones": torch.tensor([[0.0, 0.0, 1.0]])}
+    y = munchausen_targets(_two_action_target(5.0, 3.0), batch, 0.5, alpha=0.9, tau=1.0)[0]
+    soft = float(torch.logsumexp(torch.tensor([5.0, 3.0]), 0))
+    log_pi0 = 5.0 - soft
+    torch.testing.assert_close(y, torch.tensor([1 + 0.9 * log_pi0 + 0.5 * soft, 1 - 0.9 + 0.5 * soft, 1 - 0.9]))
+
+
+@settings(max_examples=25, deadline=None)
+@given(q0=st.floats(-10, 10), q1=st.floats(-10, 10), gamma=st.floats(0.0, 0.999))
+def test_munchausen_without_its_bonus_at_a_cold_temperature_is_the_dqn_target(q0, q1, gamma):
+    from advdrive.agents.update import munchausen_targets
+
+    target = _two_action_target(q0, q1)
+    batch = {"obs": torch.zeros(1, 2, 1), "next_obs": torch.zeros(1, 2, 1), "actions": torch.tensor([[0, 1]]),
+             "rewards": torch.tensor([[0.5, -1.0]]), "dones": torch.zeros(1, 2)}
+    torch.testing.assert_close(munchausen_targets(target, batch, gamma, alpha=0.0, tau=1e-4),
+                               td_targets(target, batch, gamma), atol=1e-3, rtol=0)
+
+
+def test_munchausen_is_refused_beside_the_other_target_rules():
+    with pytest.raises(ValueError, match="munchausen_alpha.*double_dqn=True"):
+        DQNConfig(agent="primitive", munchausen_alpha=0.9, double_dqn=True)
+    with pytest.raises(ValueError, match="munchausen_alpha.*advantage_alpha=0.5"):
+        DQNConfig(agent="primitive", munchausen_alpha=0.9, advantage_alpha=0.5)

@@ -82,6 +82,11 @@ class DQNConfig:
     priority_beta: float = setting(0.4, 0.0, 1.0, "importance-sampling exponent at the start, annealed to 1")
     advantage_alpha: float = setting(0.0, 0.0, 0.99, "Bellemare et al. 2016, advantage learning: the target minus "
                                                      "alpha * (max_b Q(s, b) - Q(s, a)), by the target net; 0: off")
+    munchausen_alpha: float = setting(0.0, 0.0, 1.0, "Vieillard et al. 2020, Munchausen DQN: the target adds "
+                                                     "alpha * tau * log pi(a | s) and bootstraps on the soft value; "
+                                                     "0: off (their alpha: 0.9)")
+    munchausen_tau: float = setting(0.03, 0.0, 100.0, "Munchausen DQN's entropy temperature (theirs: 0.03)",
+                                    lo_open=True)
     snapshot_every: int = setting(0, 0, doc="training episodes between snapshots for checkpoint selection; 0: none")
     select_episodes: int = setting(200, 1, doc="episodes per snapshot on the selection seeds (advdrive.selection)")
     scenario: ScenarioConfig = setting(default_factory=ScenarioConfig)
@@ -91,6 +96,10 @@ class DQNConfig:
         require(self.batch_size <= self.buffer_size <= 100_000_000, "DQNConfig.buffer_size",
                 f"must be >= batch_size and <= 10^8, got {self.buffer_size!r}")
         seeds.check_training_seed(self.seed, self.num_envs)
+        if self.munchausen_alpha > 0:
+            require(not self.double_dqn and self.advantage_alpha == 0, "DQNConfig.munchausen_alpha",
+                    "replaces the max of the TD target: use it without double_dqn and advantage_alpha, got "
+                    f"double_dqn={self.double_dqn}, advantage_alpha={self.advantage_alpha}")
         sizes = [self.obs_size, *self.hidden_sizes, self.n_actions + 1]
         weights = sum(a * b for a, b in zip(sizes, sizes[1:], strict=False))
         require(weights <= MAX_NETWORK_WEIGHTS, "DQNConfig.hidden_sizes",

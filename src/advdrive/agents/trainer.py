@@ -181,7 +181,8 @@ class Trainer:
         batch = sample_stacked([learner.replay for learner in learners], [learner.rng for learner in learners],
                                cfg.batch_size, cfg.n_step, cfg.gamma, betas)
         _, td_abs = dqn_update(self.online, self.target, self.optimizer, batch, cfg.gamma, cfg.max_grad_norm,
-                               cfg.double_dqn, cfg.advantage_alpha)
+                               cfg.double_dqn, cfg.advantage_alpha,
+                               (cfg.munchausen_alpha, cfg.munchausen_tau) if cfg.munchausen_alpha > 0 else None)
         if betas is not None:
             for k, learner in enumerate(self.learners):
                 learner.replay.update_priorities(batch["rows"][k].numpy(), batch["envs"][k].numpy(),

@@ -50,19 +50,39 @@ def advantage_gap(target: StackedQ, batch: dict[str, torch.Tensor]) -> torch.Ten
         return q.max(dim=2).values - q.gather(2, batch["actions"].unsqueeze(2)).squeeze(2)
 
 
+def munchausen_targets(target: StackedQ, batch: dict[str, torch.Tensor], gamma: float, alpha: float,
+                       tau: float, log_clip: float = -1.0) -> torch.Tensor:
+    """Munchausen DQN (Vieillard, Pietquin, Geist 2020): r + alpha * tau * max(log pi(a | s), log_clip)
+    + discount * sum_a' pi(a' | s') (Q(s', a') - tau * log pi(a' | s')), pi = softmax(Q_target / tau); (K, B).
+    The bonus rewards the action the policy already prefers, so the others fall behind: the action gap grows.
+    With n-step returns the bonus is the first transition's and the soft value bootstraps at the n-th state."""
+    with torch.no_grad():
+        next_q = target(batch["next_obs"])
+        next_log_pi = F.log_softmax(next_q / tau, dim=2)
+        soft_next = (next_log_pi.exp() * (next_q - tau * next_log_pi)).sum(dim=2)
+        log_pi = F.log_softmax(target(batch["obs"]) / tau, dim=2).gather(2, batch["actions"].unsqueeze(2)).squeeze(2)
+    discount = batch.get("discounts", gamma)
+    return batch["rewards"] + alpha * tau * log_pi.clamp(min=log_clip) + discount * (1.0 - batch["dones"]) * soft_next
+
+
 def dqn_update(online: StackedQ, target: StackedQ, optimizer: torch.optim.Optimizer,
                batch: dict[str, torch.Tensor], gamma: float, max_grad_norm: float,
-               double: bool = False, advantage_alpha: float = 0.0) -> tuple[torch.Tensor, torch.Tensor]:
+               double: bool = False, advantage_alpha: float = 0.0,
+               munchausen: tuple[float, float] | None = None) -> tuple[torch.Tensor, torch.Tensor]:
     """One gradient step of every learner on the Huber loss between Q(s, a) and its TD target
     (each transition weighed by ``batch["weights"]`` when the batch has them: prioritised replay;
-    with ``advantage_alpha``, the advantage-learning target: :func:`advantage_gap`).
+    with ``advantage_alpha``, the advantage-learning target: :func:`advantage_gap`; with ``munchausen``
+    = (alpha, tau), the Munchausen target instead of the max: :func:`munchausen_targets`).
 
     The loss summed over learners has, for learner k, exactly the gradient of its own mean loss;
     the gradient norm is clipped per learner (as ``clip_grad_norm_`` does for one network) and
     Adam is elementwise, so no number crosses from one learner to another. Returns the (K,) losses
     and the (K, B) absolute TD errors."""
     q_taken = online(batch["obs"]).gather(2, batch["actions"].unsqueeze(2)).squeeze(2)
-    y = td_targets(target, batch, gamma, online if double else None)
+    if munchausen is None:
+        y = td_targets(target, batch, gamma, online if double else None)
+    else:
+        y = munchausen_targets(target, batch, gamma, *munchausen)
     if advantage_alpha > 0.0:
         y = y - advantage_alpha * advantage_gap(target, batch)
     per_transition = F.smooth_l1_loss(q_taken, y, reduction="none")

@@ -80,6 +80,9 @@ ARMS |= {
                                               target_update_steps=800),
     "tuned_i1_nstep24_gamma9987_slow_al": _tuned(decision_interval=1, n_step=24, gamma=0.99874, train_frequency=32,
                                                  target_update_steps=800, advantage_alpha=0.9),
+    # the other action-gap operator: Munchausen DQN (Vieillard et al. 2020, their alpha and tau)
+    "tuned_i1_nstep24_gamma9987_slow_m": _tuned(decision_interval=1, n_step=24, gamma=0.99874, train_frequency=32,
+                                                target_update_steps=800, munchausen_alpha=0.9),
     # the decision-interval axis at the same horizon in simulated time: interval k, n = 24 / k, gamma = 0.99 ** (k / 8)
     "tuned_i2_nstep12_gamma9975": _tuned(decision_interval=2, n_step=12, gamma=0.99749),
     "tuned_i4_nstep6_gamma9950": _tuned(decision_interval=4, n_step=6, gamma=0.99499),
