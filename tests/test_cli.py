@@ -1,5 +1,6 @@
 import json
 import math
+import re
 
 import pytest
 
@@ -93,6 +94,16 @@ def test_bad_seed_lists_are_refused_before_any_work(tmp_path, capsys, text, mess
 
     with pytest.raises(Exception, match=message):
         parse_seeds(text)
+
+
+@pytest.mark.parametrize("height, message", [("241", "must be even, got 241"), ("238", "at least|integer"),
+                                             ("4322", "at most 4,320")])
+def test_a_bad_frame_height_is_refused_naming_the_option(tmp_path, capsys, height, message):
+    with pytest.raises(SystemExit) as stop:
+        main(["record", "--policy", "p1", "--height", height, "--out", str(tmp_path / "r.mp4")])
+    err = capsys.readouterr().err
+    assert stop.value.code == 2 and "argument --height" in err and not (tmp_path / "r.mp4").exists()
+    assert re.search(message, err), err
 
 
 def test_train_seeds_writes_a_usable_run_directory_per_seed(tmp_path, capsys):

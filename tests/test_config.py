@@ -83,3 +83,20 @@ def test_every_simulator_parameter_constant_names_its_own_slot():
     assert sorted(constants.values()) == list(range(len(layout.PARAM_NAMES)))  # one each, none missing
     vec = layout.params_from_config(ScenarioConfig(n_lanes=5, lane_width_m=3.2, max_steps=1234))
     assert (vec[layout.P_N_LANES], vec[layout.P_LANE_W], vec[layout.P_MAX_STEPS]) == (5, 3.2, 1234)
+
+
+def test_numpy_scalars_are_taken_as_the_python_numbers_they_hold():
+    """Seeds from np.arange, sizes from arrays: the config holds Python numbers and writes as JSON."""
+    import json
+
+    import numpy as np
+
+    from advdrive.agents import DQNConfig
+
+    cfg = DQNConfig(seed=np.int64(3), gamma=np.float32(0.5), double_dqn=np.bool_(True),
+                    scenario=ScenarioConfig(n_lanes=np.int64(4)))
+    assert cfg == DQNConfig(seed=3, gamma=0.5, double_dqn=True, scenario=ScenarioConfig(n_lanes=4))
+    assert type(cfg.seed) is int and type(cfg.double_dqn) is bool and type(cfg.scenario.n_lanes) is int
+    assert json.loads(json.dumps(cfg.to_dict()))["seed"] == 3
+    with pytest.raises(ValueError, match=r"DQNConfig.batch_size must be an integer, got 32.5"):
+        DQNConfig(batch_size=np.float64(32.5))

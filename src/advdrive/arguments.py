@@ -41,6 +41,20 @@ def int_in(low: int, high: int) -> Callable[[str], int]:
     return parse
 
 
+def even_int_in(low: int, high: int) -> Callable[[str], int]:
+    """An argparse type: an even integer in [low, high] (frame sizes: video encoders need even ones)."""
+    inner = int_in(low, high)
+
+    def parse(text: str) -> int:
+        value = inner(text)
+        if value % 2:
+            raise argparse.ArgumentTypeError(f"must be even, got {text}")
+        return value
+
+    parse.__name__ = f"even integer in [{low}, {high}]"
+    return parse
+
+
 def env_count(text: str) -> int:
     """Envs stepped together: at most 100,000 (about 0.5 GB of simulator state)."""
     return _int_in(text, 1, 100_000, "positive")

@@ -17,6 +17,8 @@ import math
 from collections.abc import Iterable, Mapping
 from typing import Any
 
+import numpy as np
+
 
 def setting(default: Any = dataclasses.MISSING, lo: float | None = None, hi: float | None = None, doc: str = "", *,
             lo_open: bool = False, integer: bool = False, choices: Iterable[str] | None = None,
@@ -50,10 +52,14 @@ def allowed_range(f: dataclasses.Field) -> str:
 
 def check_fields(obj: Any) -> None:
     """Every field of the dataclass ``obj`` has a value of its type, inside its range or choices;
-    a ValueError names the first that does not (``DQNConfig.seed must be >= 0, got -1``)."""
+    a ValueError names the first that does not (``DQNConfig.seed must be >= 0, got -1``). NumPy
+    scalars are taken as the Python numbers they hold."""
     owner = type(obj).__name__
     for f in dataclasses.fields(obj):
         value, kind, meta = getattr(obj, f.name), str(f.type), f.metadata
+        if isinstance(value, np.generic):  # a NumPy scalar (np.arange's seeds)
+            value = value.item()  # as the Python number it holds, so configs compare and write as JSON
+            object.__setattr__(obj, f.name, value)
         where = f"{owner}.{f.name}"
         if kind == "bool":
             require(isinstance(value, bool), where, f"must be True or False, got {value!r}")

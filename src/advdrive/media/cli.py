@@ -10,7 +10,7 @@ import argparse
 import math
 from pathlib import Path
 
-from ..arguments import add_split, checkpoint_path, env_count, episode_seed, int_in, positive_int
+from ..arguments import add_split, checkpoint_path, env_count, episode_seed, even_int_in, positive_int
 from ..config import ScenarioConfig
 from ..sim.layout import ACTION_NAMES
 
@@ -145,7 +145,7 @@ def register(subparsers) -> None:
     add_split(rec)
     rec.add_argument("--every", type=positive_int, help="keep every K-th step (default 1 for mp4, 5 for gif)")
     rec.add_argument("--fps", type=_positive_float, help="frame rate (default: real time, 1 / (0.016 s * every))")
-    rec.add_argument("--height", type=int_in(240, 4320), default=720, help="frame height in pixels (even, >= 240)")
+    rec.add_argument("--height", type=even_int_in(240, 4320), default=720, help="frame height in pixels (even, >= 240)")
     rec.add_argument("--at", type=int, default=60, metavar="STEP", help="with FILE.png: the state after STEP steps")
     _add_set(rec)
     rec.set_defaults(func=cmd_record)
