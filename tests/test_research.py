@@ -152,3 +152,20 @@ def test_returns_are_discounted_per_decision_as_training_discounts_them(tmp_path
             assert rewards[0] == pytest.approx(interval * -0.001)
     result = q_against_returns(agent, 6, seed=0, num_envs=3)
     assert result["gamma_per_decision"] == agent.cfg.gamma and result["decision_interval"] == interval
+
+
+def test_an_option_is_tested_directly_against_the_same_arm_without_it():
+    def row(arm, collisions):
+        cell = {"per_seed": collisions}
+        return {"arm": arm, "method": "primitive", "adversary_prob": 0.01, "train_episodes": 9, "seeds": 3,
+                **{m: dict(cell) for m in ablation.METRICS}, "decisions_per_episode": {"per_seed": [1.0, 2.0, 3.0]}}
+
+    summary = ablation.restate({"split": "validation", "rows": [row("interval8_nstep3", [10.0, 12.0, 14.0]),
+                                                                row("motion_interval8_nstep3", [2.0, 3.0, 4.0]),
+                                                                row("interval8", [5.0, 6.0, 7.0])]})
+    (contrast,) = summary["contrasts"]  # interval8 is the reference of neither
+    assert (contrast["tests"], contrast["arm"], contrast["against"]) == (
+        "the motion channel", "motion_interval8_nstep3", "interval8_nstep3")
+    assert contrast["collision"]["difference"] == pytest.approx(-9.0) and contrast["collision"]["p"] < 0.05
+    assert "| the motion channel | motion_interval8_nstep3 | interval8_nstep3 | primitive | 0.01 | -9.0 [" in (
+        ablation.markdown(summary, 9, 5))

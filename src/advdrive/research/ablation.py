@@ -90,6 +90,13 @@ ARMS |= {
 # the arm each arm is set against (the paper's preset unless named here): at 16 ms, the tuned learner at interval 8,
 # the target to match
 REFERENCE = {arm: "tuned" for arm in ARMS if arm.startswith("tuned_i")}
+# one option tested directly: (arm, the same arm without the option, what it tests); in every summary that has both
+CONTRASTS = (
+    ("motion_interval8_nstep3", "interval8_nstep3", "the motion channel"),
+    ("motion_interval8_nstep3_select", "motion_interval8_nstep3", "checkpoint selection"),
+    ("tuned_i1_nstep24_gamma9987_slow_al", "tuned_i1_nstep24_gamma9987_slow", "advantage learning at 16 ms"),
+    ("tuned_i1_nstep24_gamma9987_slow_m", "tuned_i1_nstep24_gamma9987_slow", "Munchausen DQN at 16 ms"),
+)
 DEFAULT_ARMS = "baseline,interval4,interval8,double,dueling,n_step3,polyak,combo"
 METRICS = ("collision", "success", "safety", "timeout")
 
@@ -155,9 +162,20 @@ def with_comparisons(summary: dict, outcomes: dict | None = None) -> dict:
         if base is None or row["arm"] == reference:
             continue
         row["reference"] = reference
-        row["vs_baseline"] = {m: _compare(row, base, m, outcomes.get(_cell(row)), outcomes.get(_cell(base)))
-                              for m in ("collision", "success")}
-    return summary
+        row["vs_baseline"] = _compare_both(row, base, outcomes)
+    contrasts = []
+    for arm, without, what in CONTRASTS:
+        for row in summary["rows"]:
+            other = rows.get(_cell(row, without))
+            if row["arm"] == arm and other is not None:
+                contrasts.append({"tests": what, "arm": arm, "against": without, "method": row["method"],
+                                  "adversary_prob": row["adversary_prob"], **_compare_both(row, other, outcomes)})
+    return {**summary, "contrasts": contrasts}
+
+
+def _compare_both(row: dict, other: dict, outcomes: dict) -> dict:
+    return {m: _compare(row, other, m, outcomes.get(_cell(row)), outcomes.get(_cell(other)))
+            for m in ("collision", "success")}
 
 
 def _compare(row: dict, base: dict, metric: str, mine: list | None, theirs: list | None) -> dict:
@@ -183,11 +201,20 @@ def markdown(summary: dict, episodes: int, test_episodes: int) -> str:
                      f"{format_mean(r['collision'])} | {_versus(r, 'collision')} | {format_mean(r['success'])} | "
                      f"{_versus(r, 'success')} | {format_mean(r['safety'])} | "
                      f"{r['decisions_per_episode']['mean']:.0f} | {r.get('reference', '')} |")
+    if summary.get("contrasts"):
+        lines += ["", "## One option tested directly", "",
+                  "Each arm against the same arm without the option, of the same agent and p (as above).", "",
+                  "| tests | arm | against | method | p | collision | success |", "|---|---|---|---|---:|---|---|"]
+        lines += [f"| {c['tests']} | {c['arm']} | {c['against']} | {c['method']} | {c['adversary_prob']:g} | "
+                  f"{_format_test(c['collision'])} | {_format_test(c['success'])} |" for c in summary["contrasts"]]
     return "\n".join(lines) + "\n"
 
 
 def _versus(row: dict, metric: str) -> str:
-    test = row.get("vs_baseline", {}).get(metric)
+    return _format_test(row.get("vs_baseline", {}).get(metric))
+
+
+def _format_test(test: dict | None) -> str:
     if test is None or test["p"] != test["p"]:  # the baseline itself, or no spread to test
         return ""
     mcnemar = f"; McNemar p = {test['mcnemar']['p']:.2g}" if "mcnemar" in test else ""
