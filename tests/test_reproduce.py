@@ -88,3 +88,30 @@ def test_sample_efficiency_reads_the_snapshots_scores_of_every_seed(tmp_path):
     assert all(lo <= m <= hi for lo, m, hi in zip(bands["low"], bands["iqm"], bands["high"], strict=True))
     sample_efficiency_figure(curves, tmp_path / "se.png")
     assert matplotlib.image.imread(tmp_path / "se.png").shape[:2] == (480, 780)
+
+
+def test_hp_overrides_reach_every_agent_and_train_in_their_own_folder(tmp_path):
+    from advdrive.experiment import learner_tag, run_dir_of
+    from advdrive.sweep.reproduce import reproduce_specs
+
+    budget = Budget("tiny", 100, 20)
+    specs = reproduce_specs(budget, [0, 1], SHORT, "tuned", {"decision_interval": 1, "n_step": 24})
+    learners = [s for s in specs if s.learns]
+    assert len(learners) == 6 and {s.dqn_config().decision_interval for s in learners} == {1}
+    assert {s.dqn_config().n_step for s in learners} == {24}
+    assert {s.dqn_config().snapshot_every for s in learners} == {500}  # the rest of the tuned preset stays
+    assert learner_tag("tuned", {}) == "tuned"
+    tag = learner_tag("tuned", {"decision_interval": 1, "n_step": 24})
+    assert tag.startswith("tuned+hp") and tag == learner_tag("tuned", {"n_step": 24, "decision_interval": 1})
+    assert tag != learner_tag("tuned", {"decision_interval": 2, "n_step": 24})
+    assert run_dir_of(tmp_path, budget, "ours-p1", 3, tag) == tmp_path / f"tiny-{tag}" / "ours-p1-seed3"
+
+
+def test_a_bad_hp_is_refused_naming_the_field_before_any_work(tmp_path, capsys):
+    from advdrive.cli import main
+
+    code = main(["reproduce", "--hp", "decision_intervall=1", "--out", str(tmp_path / "out"),
+                 "--runs", str(tmp_path / "runs")])
+    err = capsys.readouterr().err
+    assert code != 0 and "decision_intervall" in err and "decision_interval" in err
+    assert not (tmp_path / "runs").exists()

@@ -39,7 +39,7 @@ def claims(results_dir: str | Path) -> dict[str, Any]:
     table = _read_json(results_dir / "table1.json")
     evaluations = _read_json(results_dir / "evaluations.json")
     curves = _training_curves(results_dir / "figure2.csv")
-    found = {"results": str(results_dir), "seeds": table.get("seeds"), "preset": table.get("preset", {}).get("name"),
+    found = {"results": str(results_dir), "seeds": table.get("seeds"), "preset": _learner(table.get("preset", {})),
              "scenario": table.get("scenario"), "code": table.get("code"), "alpha": ALPHA,
              "claims": [*_claim1(curves), *_claim1_greedy(results_dir / "sample_efficiency.csv"),
                         *_claim2(evaluations)]}
@@ -135,6 +135,14 @@ def _test_fields(test: dict[str, Any]) -> dict[str, Any]:
 def _poi(a: list[float], b: list[float]) -> dict[str, Any] | None:
     """The probability of improvement P(a > b) with its stratified-bootstrap 95% interval (advdrive.stats)."""
     return stats.probability_of_improvement_interval(a, b) if len(a) > 1 and len(b) > 1 else None
+
+
+def _learner(preset: dict[str, Any]) -> str | None:
+    """The preset's name, with the --hp overrides on top of it if there were any."""
+    hp = preset.get("hp") or {}
+    if not hp or preset.get("name") is None:
+        return preset.get("name")
+    return f"{preset['name']} with --hp {' '.join(f'{k}={v}' for k, v in sorted(hp.items()))}"
 
 
 def markdown(found: dict[str, Any]) -> str:

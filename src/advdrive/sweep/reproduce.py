@@ -5,7 +5,7 @@ them and the planners on the same held-out episodes, then write Table 1 and Figu
 Each (agent, seed) and each planner is a :class:`~advdrive.sweep.jobs.JobSpec`, run by the sweep's
 runner on its backends (a local pool, or Ray). Every job tests on the test split's first episodes,
 whatever its seed (paired episodes, :mod:`advdrive.seeds`). Runs live in
-``runs_dir/<budget>[-<preset>]/<agent>-seed<S>/`` and results in ``.../results/<id>.json``: an
+``runs_dir/<budget>[-<preset>[+hp<hash>]]/<agent>-seed<S>/`` and results in ``.../results/<id>.json``: an
 interrupted reproduce resumes, a finished one only redraws.
 """
 
@@ -26,6 +26,7 @@ from ..experiment import (
     curves_csv,
     figure2,
     human_row,
+    learner_tag,
     performance_profile_figure,
     run_dir_of,
     sample_efficiency_csv,
@@ -44,13 +45,14 @@ from .jobs import JobSpec, group_key, make_specs
 from .runner import read_result, run_sweep
 
 
-def reproduce_specs(budget: Budget, seeds: list[int], scenario: ScenarioConfig, preset_name: str) -> list[JobSpec]:
-    """The agents' jobs for every seed and the planners' for one (they do not learn: every seed would
-    give the same result), all on the same test episodes."""
+def reproduce_specs(budget: Budget, seeds: list[int], scenario: ScenarioConfig, preset_name: str,
+                    hp: dict[str, Any] | None = None) -> list[JobSpec]:
+    """The agents' jobs for every seed (the preset's learner settings, ``hp`` on top) and the planners'
+    for one (they do not learn: every seed would give the same result), all on the same test episodes."""
     common = dict(train_episodes=budget.train_episodes, test_episodes=budget.test_episodes, scenario=scenario,
                   split="test")
     probs = [scenario.adversary_lane_change_prob]
-    return (make_specs(list(AGENTS), seeds, probs, dqn=preset(preset_name), **common)
+    return (make_specs(list(AGENTS), seeds, probs, dqn={**preset(preset_name), **(hp or {})}, **common)
             + make_specs(list(PLANNER_METHODS), [0], probs, **common))
 
 
@@ -58,21 +60,23 @@ def reproduce(*, full: bool = False, seeds: list[int] | None = None, out_dir: st
               runs_dir: str | Path = "runs", workers: int | None = None, budget: Budget | None = None,
               human_records: str | Path | None = None, scenario: ScenarioConfig | None = None,
               progress: bool = True, group_size: int = DEFAULT_GROUP_SIZE, preset_name: str = "paper",
-              backend: Backend | None = None) -> dict[str, Any]:
-    """Train the three agents (with the learner preset ``preset_name``), test them and P1-P3, write
-    Table 1 and Figure 2 under ``out_dir``."""
+              hp: dict[str, Any] | None = None, backend: Backend | None = None) -> dict[str, Any]:
+    """Train the three agents (with the learner preset ``preset_name``, the DQNConfig overrides ``hp``
+    on top), test them and P1-P3, write Table 1 and Figure 2 under ``out_dir``."""
     started = time.monotonic()
     budget = budget or Budget.named(full)
     seeds = seeds or [0]
     scenario = scenario or ScenarioConfig()
     out_dir = Path(out_dir)
-    specs = reproduce_specs(budget, seeds, scenario, preset_name)
-    folder = run_dir_of(Path(runs_dir), budget, "", 0, preset_name).parent  # runs/<budget>[-<preset>]
+    hp = dict(hp or {})
+    specs = reproduce_specs(budget, seeds, scenario, preset_name, hp)
+    learner = learner_tag(preset_name, hp)
+    folder = run_dir_of(Path(runs_dir), budget, "", 0, learner).parent  # runs/<budget>[-<learner>]
     if backend is None:
         n_jobs = len(seed_groups([group_key(s) for s in specs], group_size))
         backend = LocalBackend(workers or min(n_jobs, os.cpu_count() or 1))
     report = run_sweep(specs, folder, backend, progress=progress, group_size=group_size,
-                       run_dir=lambda spec: run_dir_of(Path(runs_dir), budget, spec.method, spec.seed, preset_name))
+                       run_dir=lambda spec: run_dir_of(Path(runs_dir), budget, spec.method, spec.seed, learner))
     if report.failed:
         first = next(iter(report.failed.values()))
         if first.exception is not None:
@@ -85,8 +89,9 @@ def reproduce(*, full: bool = False, seeds: list[int] | None = None, out_dir: st
     evals = {m: evals[m] for m in [*AGENTS, *PLANNER_METHODS]}
     table = table1(evals, human_row(human_records), budget)
     table["seeds"] = len(seeds)
-    table["preset"] = {"name": preset_name, "overrides": preset(preset_name), "scenario": preset_scenario(preset_name)}
-    table.update(_provenance(specs, scenario, runs_dir, budget, preset_name))
+    table["preset"] = {"name": preset_name, "overrides": preset(preset_name), "scenario": preset_scenario(preset_name),
+                       "hp": hp}
+    table.update(_provenance(specs, scenario, runs_dir, budget, learner))
     table["wall_s"] = {"train_and_test": time.monotonic() - started}
     curves = [row for spec in sorted(specs, key=lambda s: (s.method, s.seed)) if spec.learns
               for row in results[spec.id]["curve"]]
@@ -98,8 +103,8 @@ def reproduce(*, full: bool = False, seeds: list[int] | None = None, out_dir: st
     write_text_atomic(out_dir / "evaluations.json",  # every test episode, for checking the table
                       json.dumps({m: [r.to_dict() for r in rs] for m, rs in evals.items()}))
     figure2(curves, out_dir / "figure2.png", budget)
-    _profile_figures(evals, specs, lambda spec: run_dir_of(Path(runs_dir), budget, spec.method, spec.seed,
-                                                            preset_name), out_dir)
+    _profile_figures(evals, specs, lambda spec: run_dir_of(Path(runs_dir), budget, spec.method, spec.seed, learner),
+                     out_dir)
     table["wall_s"]["total"] = time.monotonic() - started
     return table
 
@@ -119,14 +124,14 @@ def _profile_figures(evals, specs: list[JobSpec], run_dir, out_dir: Path) -> Non
 
 
 def _provenance(specs: list[JobSpec], scenario: ScenarioConfig, runs_dir: str | Path, budget: Budget,
-                preset_name: str) -> dict[str, Any]:
+                learner: str) -> dict[str, Any]:
     """What the table was made from: the scenario, each agent's learner settings, the test episodes and
     how often each run's test split has been read (its ledger, this reading included), the code."""
     learners = {s.method: s.dqn_config().to_dict() for s in specs if s.learns and s.seed == min(x.seed for x in specs)}
     for settings in learners.values():
         settings.pop("seed")
     reads = {f"{s.method}-seed{s.seed}": len(test_reads(run_dir_of(Path(runs_dir), budget, s.method, s.seed,
-                                                                   preset_name)))
+                                                                   learner)))
              for s in specs if s.learns}
     return {"scenario": scenario.to_dict(), "learners": learners,
             "episodes": {"split": "test", "first_seed": specs[0].test_seed, "count": budget.test_episodes,
