@@ -169,3 +169,13 @@ def test_an_option_is_tested_directly_against_the_same_arm_without_it():
     assert contrast["collision"]["difference"] == pytest.approx(-9.0) and contrast["collision"]["p"] < 0.05
     assert "| the motion channel | motion_interval8_nstep3 | interval8_nstep3 | primitive | 0.01 | -9.0 [" in (
         ablation.markdown(summary, 9, 5))
+
+
+def test_the_action_gap_is_the_best_q_minus_the_second_and_its_share_of_the_best():
+    from advdrive.research.q_returns import action_gaps
+
+    gaps = action_gaps([np.array([10.0, 9.95, 1.0]), np.array([-4.0, -2.0, -3.0]), np.array([5.0, 1.0, 5.0])])
+    assert gaps["decisions"] == 3
+    assert gaps["gap_median"] == pytest.approx(0.05)  # of 0.05, 1.0 and 0 (a tie)
+    assert gaps["gap_relative_median"] == pytest.approx(0.005)  # 0.005, 0.5, 0
+    assert gaps["gap_under_1pct_share"] == pytest.approx(2 / 3)

@@ -4,8 +4,9 @@
 Greedy episodes, in the agent's own env (its options and decision interval, as in training): at
 every decision, Q(s, .) and the discounted return that followed, counted as training counts it —
 a decision's reward is the sum over its simulator steps, and the discount is ``gamma`` per decision.
-Reported: the bias Q(s, a) - G overall and over the last decisions before a collision; and at the
-decision that started each fatal lane change, how the Q-values ranked the actions and by how much.
+Reported: the bias Q(s, a) - G overall and over the last decisions before a collision; at the
+decision that started each fatal lane change, how the Q-values ranked the actions and by how much; and
+the action gap over all decisions (:func:`action_gaps`).
 """
 
 from __future__ import annotations
@@ -67,6 +68,7 @@ def q_against_returns(agent: GreedyAgent, episodes: int, seed: int, num_envs: in
                           "gap_to_second": float(q[order[0]] - q[order[1]]), "q_range": float(q.max() - q.min()),
                           "return_then": float(returns[starts[-1]])})
     outcomes = [o for o, _ in finished]
+    gaps = action_gaps([q for _, decisions in finished for q, _, _, _ in decisions])
 
     def median(key):
         return float(np.median([f[key] for f in fatal])) if fatal else None
@@ -77,4 +79,16 @@ def q_against_returns(agent: GreedyAgent, episodes: int, seed: int, num_envs: in
             "bias_mean_last_20_before_collision": float(np.mean(bias_before_collision)) if bias_before_collision
             else None,
             "fatal_switches": fatal, "fatal_gap_median": median("gap_to_second"),
-            "fatal_q_switch_median": median("q_switch_right"), "fatal_return_median": median("return_then")}
+            "fatal_q_switch_median": median("q_switch_right"), "fatal_return_median": median("return_then"),
+            **gaps}
+
+
+def action_gaps(q_values: list[np.ndarray]) -> dict:
+    """The action gap at the decisions taken: the best Q-value minus the second, as it is and as a share of
+    the best's size (how near a greedy choice is to a coin toss: docs/single-step.md, H3)."""
+    q = np.sort(np.asarray(q_values), axis=1)
+    gap = q[:, -1] - q[:, -2]
+    relative = gap / np.maximum(np.abs(q[:, -1]), 1e-9)
+    return {"decisions": len(gap), "gap_median": float(np.median(gap)),
+            "gap_relative_median": float(np.median(relative)),
+            "gap_under_1pct_share": float(np.mean(relative < 0.01))}
