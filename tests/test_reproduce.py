@@ -115,3 +115,53 @@ def test_a_bad_hp_is_refused_naming_the_field_before_any_work(tmp_path, capsys):
     err = capsys.readouterr().err
     assert code != 0 and "decision_intervall" in err and "decision_interval" in err
     assert not (tmp_path / "runs").exists()
+
+
+def _another_output(tiny_out, tmp_path, name, **change):
+    """A copy of the tiny reproduce output with its probability or decision interval changed."""
+    import shutil
+
+    folder = tmp_path / name
+    folder.mkdir()
+    for f in ("table1.json", "figure2.csv", "evaluations.json"):
+        shutil.copy(tiny_out / f, folder / f)
+    table = json.loads((folder / "table1.json").read_text())
+    if "prob" in change:
+        table["scenario"]["adversary_lane_change_prob"] = change["prob"]
+    if "interval" in change:
+        for settings in table["learners"].values():
+            settings["decision_interval"] = change["interval"]
+    (folder / "table1.json").write_text(json.dumps(table))
+    return folder
+
+
+def test_robustness_across_outputs_has_a_point_per_method_and_probability(tiny, tmp_path, capsys):
+    from advdrive.cli import main
+
+    out, table = tiny
+    other = _another_output(out, tmp_path, "p0", prob=0.0)
+    assert main(["figures", "robustness", str(out), str(other), "--out", str(tmp_path / "rob.png")]) == 0
+    assert matplotlib.image.imread(tmp_path / "rob.png").shape[2] in (3, 4)
+    rows = list(csv.DictReader(open(tmp_path / "rob.csv")))
+    assert len(rows) == 6 * 2 * 2  # methods x probabilities x (collision, success)
+    assert sorted({r["adversary_prob"] for r in rows}) == ["0.0", str(SHORT.adversary_lane_change_prob)]
+    collision = next(r for r in rows if r["method"] == "p3" and r["metric"] == "collision" and r["results"] == str(out))
+    assert float(collision["mean"]) == pytest.approx(table["methods"]["p3"]["over_seeds"]["collision"]["mean"])
+    code = main(["figures", "robustness", str(out), str(out), "--out", str(tmp_path / "twice.png")])
+    assert code != 0 and "one folder per probability" in capsys.readouterr().err
+
+
+def test_figure2_per_interval_draws_a_column_per_output_and_refuses_mixed_intervals(tiny, tmp_path, capsys):
+    from advdrive.across import write_figure2_by_interval
+    from advdrive.cli import main
+
+    out, _ = tiny
+    coarse = _another_output(out, tmp_path, "i8", interval=8)
+    assert write_figure2_by_interval([coarse, out], tmp_path / "iv.png") == [1, 8]
+    image = matplotlib.image.imread(tmp_path / "iv.png")
+    assert image.shape[1] > image.shape[0]  # two columns side by side
+    table = json.loads((coarse / "table1.json").read_text())
+    table["learners"]["primitive"]["decision_interval"] = 2
+    (coarse / "table1.json").write_text(json.dumps(table))
+    code = main(["figures", "intervals", str(out), str(coarse), "--out", str(tmp_path / "mixed.png")])
+    assert code != 0 and "decision intervals [2, 8]" in capsys.readouterr().err

@@ -24,6 +24,7 @@ from typing import Any
 import numpy as np
 
 from . import stats
+from .experiment import read_curves_csv, read_results_json
 from .files import write_text_atomic
 
 ALPHA = 0.05
@@ -36,8 +37,8 @@ def claims(results_dir: str | Path) -> dict[str, Any]:
     """Test the claims on ``results_dir`` (its ``table1.json``, ``evaluations.json``, ``figure2.csv``) and
     write ``claims.md`` and ``claims.json`` there."""
     results_dir = Path(results_dir)
-    table = _read_json(results_dir / "table1.json")
-    evaluations = _read_json(results_dir / "evaluations.json")
+    table = read_results_json(results_dir / "table1.json")
+    evaluations = read_results_json(results_dir / "evaluations.json")
     curves = _training_curves(results_dir / "figure2.csv")
     found = {"results": str(results_dir), "seeds": table.get("seeds"), "preset": _learner(table.get("preset", {})),
              "scenario": table.get("scenario"), "code": table.get("code"), "alpha": ALPHA,
@@ -184,24 +185,9 @@ def _json_safe(obj: Any) -> Any:
     return obj
 
 
-def _read_json(path: Path) -> Any:
-    try:
-        return json.loads(path.read_text())
-    except OSError as err:
-        raise ValueError(f"{path}: cannot read it ({err.strerror}); give a folder `advdrive reproduce` wrote") from None
-    except (UnicodeDecodeError, json.JSONDecodeError) as err:
-        raise ValueError(f"{path}: not JSON ({err})") from None
-
-
 def _training_curves(path: Path) -> dict[str, dict[int, list[tuple[int, float]]]]:
     """agent -> seed -> [(training episodes so far, collision rate of the block of 50)]."""
     curves: dict = defaultdict(lambda: defaultdict(list))
-    try:
-        with path.open() as f:
-            for row in csv.DictReader(f):
-                curves[row["agent"]][int(row["seed"])].append((int(row["episodes"]), float(row["collision_rate"])))
-    except OSError as err:
-        raise ValueError(f"{path}: cannot read it ({err.strerror})") from None
-    except (KeyError, ValueError) as err:
-        raise ValueError(f"{path}: not a Figure 2 curve file ({err})") from None
+    for row in read_curves_csv(path):
+        curves[row["agent"]][row["seed"]].append((row["episodes"], row["collision_rate"]))
     return curves

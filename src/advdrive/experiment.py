@@ -138,6 +138,14 @@ def figure2(curves: list[dict[str, Any]], path: Path, budget: Budget) -> None:
     import matplotlib.pyplot as plt
 
     fig, axes = plt.subplots(1, 2, figsize=(11, 4), constrained_layout=True)
+    draw_curves(axes, curves)
+    fig.suptitle(f"Learning curves ({budget.name} budget; the paper's Figure 2)")
+    save_figure_atomic(fig, path)
+
+
+def draw_curves(axes, curves: list[dict[str, Any]]) -> None:
+    """Figure 2's two panels on ``axes``: collision rate and mean reward per block of 50 training episodes,
+    per agent, the mean over seeds (faint), its running mean over 10 blocks and the seeds' range."""
     styles = {"ours-p1": ("tab:blue", "-"), "primitive": ("tab:red", "-"), "ours-p3": ("tab:green", ":")}
     others = [a for a in AGENTS if a not in styles]  # agents added since: the next colours of the cycle
     styles.update({a: (f"C{4 + i}", "--") for i, a in enumerate(others)})
@@ -164,17 +172,41 @@ def figure2(curves: list[dict[str, Any]], path: Path, budget: Budget) -> None:
         ax.grid(alpha=0.3)
         if ax.get_legend_handles_labels()[0]:  # no curve yet under one block of episodes
             ax.legend()
-    fig.suptitle(f"Learning curves ({budget.name} budget; the paper's Figure 2)")
-    save_figure_atomic(fig, path)
+
+
+CURVE_FIELDS = ("agent", "seed", "block", "episodes", "collision_rate", "mean_reward", "planner_fraction")
 
 
 def curves_csv(curves: list[dict[str, Any]]) -> str:
     buf = io.StringIO()
-    fields = ["agent", "seed", "block", "episodes", "collision_rate", "mean_reward", "planner_fraction"]
-    w = csv.DictWriter(buf, fieldnames=fields)
+    w = csv.DictWriter(buf, fieldnames=list(CURVE_FIELDS))
     w.writeheader()
     w.writerows(curves)
     return buf.getvalue()
+
+
+def read_curves_csv(path: Path) -> list[dict[str, Any]]:
+    """``figure2.csv`` back as the curve rows :func:`curves_csv` wrote; a clear error for another file."""
+    try:
+        with Path(path).open() as f:
+            return [{"agent": r["agent"], "seed": int(r["seed"]), "block": int(r["block"]),
+                     "episodes": int(r["episodes"]), "collision_rate": float(r["collision_rate"]),
+                     "mean_reward": float(r["mean_reward"]), "planner_fraction": float(r["planner_fraction"])}
+                    for r in csv.DictReader(f)]
+    except OSError as err:
+        raise ValueError(f"{path}: cannot read it ({err.strerror})") from None
+    except (KeyError, TypeError, ValueError) as err:
+        raise ValueError(f"{path}: not a Figure 2 curve file ({err})") from None
+
+
+def read_results_json(path: Path) -> Any:
+    """A JSON file ``advdrive reproduce`` wrote (``table1.json``, ``evaluations.json``); a clear error else."""
+    try:
+        return json.loads(Path(path).read_text())
+    except OSError as err:
+        raise ValueError(f"{path}: cannot read it ({err.strerror}); give a folder `advdrive reproduce` wrote") from None
+    except (UnicodeDecodeError, json.JSONDecodeError) as err:
+        raise ValueError(f"{path}: not JSON ({err})") from None
 
 
 # ---- rliable's views (advdrive.stats): sample efficiency (the snapshots' selection scores), performance profiles

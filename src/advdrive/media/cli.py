@@ -71,6 +71,35 @@ def _note_test_read(policy, episodes: int, seed: int, what: str) -> None:
     note_test_reads([policy], episodes, seed, what)
 
 
+def cmd_robustness(args: argparse.Namespace) -> int:
+    from ..across import write_robustness
+
+    out = _png(args.out)
+    rows = write_robustness([Path(d) for d in args.results], out)
+    print(f"wrote {out} and {out.with_suffix('.csv')}: {len({r['method'] for r in rows})} methods at "
+          f"p = {', '.join(f'{p:g}' for p in sorted({r['adversary_prob'] for r in rows}))}")
+    return 0
+
+
+def cmd_intervals(args: argparse.Namespace) -> int:
+    from ..across import write_figure2_by_interval
+
+    out = _png(args.out)
+    intervals = write_figure2_by_interval([Path(d) for d in args.results], out)
+    print(f"wrote {out}: decision intervals {', '.join(map(str, intervals))}")
+    return 0
+
+
+def _png(path: str) -> Path:
+    from ..files import check_writable
+
+    out = Path(path)
+    if out.suffix.lower() != ".png":
+        raise ValueError(f"--out must name a .png file, got {path!r}")
+    check_writable(out)
+    return out
+
+
 def cmd_success_moments(args: argparse.Namespace) -> int:
     from ..agents import AGENTS
     from .moments import KINDS, search_moments, write_strips
@@ -150,7 +179,8 @@ def register(subparsers) -> None:
     _add_set(rec)
     rec.set_defaults(func=cmd_record)
 
-    fig = subparsers.add_parser("figures", help="figures of the paper made from episodes")
+    fig = subparsers.add_parser("figures", help="figures of the paper made from episodes, and across reproduce "
+                                "outputs")
     kinds = fig.add_subparsers(dest="figure", metavar="KIND", required=True)
     sm = kinds.add_parser("success-moments", help="Figure 1: merging between two vehicles, passing, taking a gap "
                           "an adversary opened; a strip of frames (PNG) for each")
@@ -165,6 +195,16 @@ def register(subparsers) -> None:
     sm.add_argument("--out", default="results/success-moments", metavar="DIR")
     _add_set(sm)
     sm.set_defaults(func=cmd_success_moments)
+    rb = kinds.add_parser("robustness", help="collision and success against the adversary probability, from one "
+                          "reproduce output per probability (mean over seeds, 95%% t band)")
+    rb.add_argument("results", nargs="+", metavar="RESULTS_DIR", help="folders `advdrive reproduce` wrote")
+    rb.add_argument("--out", default="results/robustness.png", metavar="FILE.png", help="also writes FILE.csv")
+    rb.set_defaults(func=cmd_robustness)
+    iv = kinds.add_parser("intervals", help="Figure 2 once per decision interval, from one reproduce output per "
+                          "interval (and probability)")
+    iv.add_argument("results", nargs="+", metavar="RESULTS_DIR", help="folders `advdrive reproduce` wrote")
+    iv.add_argument("--out", default="results/figure2-intervals.png", metavar="FILE.png")
+    iv.set_defaults(func=cmd_intervals)
 
     ex = subparsers.add_parser("explain", help="an agent's Q-values: sampled moments, Q(s, switch right) over a "
                                "window (Figure 3), and when it chooses its planner")
