@@ -37,8 +37,15 @@ def td_targets(target: StackedQ, batch: dict[str, torch.Tensor], gamma: float,
         else:
             chosen = online(batch["next_obs"]).argmax(dim=2, keepdim=True)
             next_q = next_q_all.gather(2, chosen).squeeze(2)
+    return bootstrapped(batch, gamma, next_q)
+
+
+def bootstrapped(batch: dict[str, torch.Tensor], gamma: float, next_value: torch.Tensor,
+                 rewards: torch.Tensor | None = None) -> torch.Tensor:
+    """rewards + discount * next_value, with no bootstrap past the end of an episode; the discount is gamma,
+    or the batch's own ``discounts`` (n-step returns)."""
     discount = batch.get("discounts", gamma)
-    return batch["rewards"] + discount * (1.0 - batch["dones"]) * next_q
+    return (batch["rewards"] if rewards is None else rewards) + discount * (1.0 - batch["dones"]) * next_value
 
 
 def advantage_gap(target: StackedQ, batch: dict[str, torch.Tensor]) -> torch.Tensor:
@@ -61,8 +68,7 @@ def munchausen_targets(target: StackedQ, batch: dict[str, torch.Tensor], gamma: 
         next_log_pi = F.log_softmax(next_q / tau, dim=2)
         soft_next = (next_log_pi.exp() * (next_q - tau * next_log_pi)).sum(dim=2)
         log_pi = F.log_softmax(target(batch["obs"]) / tau, dim=2).gather(2, batch["actions"].unsqueeze(2)).squeeze(2)
-    discount = batch.get("discounts", gamma)
-    return batch["rewards"] + alpha * tau * log_pi.clamp(min=log_clip) + discount * (1.0 - batch["dones"]) * soft_next
+    return bootstrapped(batch, gamma, soft_next, rewards=batch["rewards"] + alpha * tau * log_pi.clamp(min=log_clip))
 
 
 def dqn_update(online: StackedQ, target: StackedQ, optimizer: torch.optim.Optimizer,
