@@ -83,6 +83,16 @@ ARMS |= {
     # the other action-gap operator: Munchausen DQN (Vieillard et al. 2020, their alpha and tau)
     "tuned_i1_nstep24_gamma9987_slow_m": _tuned(decision_interval=1, n_step=24, gamma=0.99874, train_frequency=32,
                                                 target_update_steps=800, munchausen_alpha=0.9),
+    # H6, the rare fatal switch: at 16 ms the decision that starts a lane change is 1 transition in about 400 per
+    # episode (1 in 50 at interval 8), so at the same samples per simulated second it is replayed 8x less often;
+    # prioritised replay (Schaul et al. 2016) samples it by its TD error, a batch of 256 restores interval 8's
+    # replays per transition
+    "tuned_i1_nstep24_gamma9987_slow_al_per": _tuned(decision_interval=1, n_step=24, gamma=0.99874,
+                                                     train_frequency=32, target_update_steps=800,
+                                                     advantage_alpha=0.9, prioritized_replay=True),
+    "tuned_i1_nstep24_gamma9987_slow_al_b256": _tuned(decision_interval=1, n_step=24, gamma=0.99874,
+                                                      train_frequency=32, target_update_steps=800,
+                                                      advantage_alpha=0.9, batch_size=256),
     # the decision-interval axis at the same horizon in simulated time: interval k, n = 24 / k, gamma = 0.99 ** (k / 8)
     "tuned_i2_nstep12_gamma9975": _tuned(decision_interval=2, n_step=12, gamma=0.99749),
     "tuned_i4_nstep6_gamma9950": _tuned(decision_interval=4, n_step=6, gamma=0.99499),
@@ -96,6 +106,8 @@ CONTRASTS = (
     ("motion_interval8_nstep3_select", "motion_interval8_nstep3", "checkpoint selection"),
     ("tuned_i1_nstep24_gamma9987_slow_al", "tuned_i1_nstep24_gamma9987_slow", "advantage learning at 16 ms"),
     ("tuned_i1_nstep24_gamma9987_slow_m", "tuned_i1_nstep24_gamma9987_slow", "Munchausen DQN at 16 ms"),
+    ("tuned_i1_nstep24_gamma9987_slow_al_per", "tuned_i1_nstep24_gamma9987_slow_al", "prioritised replay at 16 ms"),
+    ("tuned_i1_nstep24_gamma9987_slow_al_b256", "tuned_i1_nstep24_gamma9987_slow_al", "batch 256 at 16 ms"),
 )
 DEFAULT_ARMS = "baseline,interval4,interval8,double,dueling,n_step3,polyak,combo"
 METRICS = ("collision", "success", "safety", "timeout")
