@@ -92,3 +92,16 @@ def test_claim_1_as_sample_efficiency_reads_the_snapshots_greedy_scores(tmp_path
     assert [r["metric"] for r in rows] == ["greedy success - collision % over all of training",
                                            "greedy success - collision % over the first 1,000 episodes"]
     assert all(r["verdict"] == "reversed" and r["difference"] == pytest.approx(-20.0) for r in rows)
+
+
+def test_every_learned_agent_is_set_against_the_best_planner_on_both_metrics(tmp_path):
+    """P3 (30 of 200 collisions) beats P1 (60), so it is the planner to beat; primitive is ahead of it on both
+    metrics, ours-p1 (the same collisions as P3) is not."""
+    found = claims(_folder(tmp_path, {"ours-p1": [30, 34, 28, 31, 33], "primitive": [4, 6, 5, 7, 3],
+                                      "p1": [60], "p3": [30]}))
+    ahead = {a["agent"]: a for a in found["ahead_of_best_planner"]}
+    assert {a["planner"] for a in ahead.values()} == {"p3"}
+    assert ahead["primitive"]["ahead"] and [r["verdict"] for r in ahead["primitive"]["rows"]] == ["reproduced"] * 2
+    assert not ahead["ours-p1"]["ahead"]
+    assert ahead["primitive"]["rows"][0]["difference"] == pytest.approx(2.5 - 15.0)
+    assert "| primitive |" in (tmp_path / "claims.md").read_text().split("best planner (P3")[1]

@@ -43,7 +43,8 @@ def claims(results_dir: str | Path) -> dict[str, Any]:
     found = {"results": str(results_dir), "seeds": table.get("seeds"), "preset": _learner(table.get("preset", {})),
              "scenario": table.get("scenario"), "code": table.get("code"), "alpha": ALPHA,
              "claims": [*_claim1(curves), *_claim1_greedy(results_dir / "sample_efficiency.csv"),
-                        *_claim2(evaluations)]}
+                        *_claim2(evaluations)],
+             "ahead_of_best_planner": ahead_of_best_planner(evaluations)}
     write_text_atomic(results_dir / "claims.json", json.dumps(_json_safe(found), indent=2))
     write_text_atomic(results_dir / "claims.md", markdown(found))
     return found
@@ -100,31 +101,59 @@ def _claim1_greedy(path: Path) -> list[dict[str, Any]]:
 
 
 def _claim2(evaluations: dict[str, list[dict[str, Any]]]) -> list[dict[str, Any]]:
+    return [row for ours in OURS if ours in evaluations
+            for other in ("primitive", *PLANNERS) if other in evaluations
+            for row in _test_rows(evaluations, ours, other)]
+
+
+def _test_rows(evaluations: dict[str, list[dict[str, Any]]], ours: str, other: str) -> list[dict[str, Any]]:
+    """``ours`` against ``other`` on the test episodes, collision and success: paired where the episodes
+    are shared (against a planner: a t-test over our seeds of the per-seed differences; against a learner:
+    over seeds, with McNemar over the episode pairs beside it)."""
     out = []
-    for ours in (a for a in OURS if a in evaluations):
-        for other in (m for m in ("primitive", *PLANNERS) if m in evaluations):
-            for metric, better in (("collision", -1), ("success", 1)):
-                mine = [np.array(e["per_episode"]["outcome"]) == metric for e in evaluations[ours]]
-                theirs = [np.array(e["per_episode"]["outcome"]) == metric for e in evaluations[other]]
-                row = {"claim": 2, "statement": f"{'fewer collisions' if better < 0 else 'more successes'} than "
-                       f"{other} at test", "comparison": f"{ours} vs {other}", "metric": f"test {metric} %",
-                       "ours": stats.describe([100 * m.mean() for m in mine], stats.PERCENT),
-                       "other": stats.describe([100 * t.mean() for t in theirs], stats.PERCENT)}
-                shared = stats.shared_episodes(evaluations[ours] + evaluations[other])
-                if other in PLANNERS and shared:
-                    test = stats.compare_paired(mine, theirs)  # a planner is one run; every seed met its episodes
-                elif other in PLANNERS:  # results made before paired episodes (issue 18)
-                    test = stats.compare_to_rate([100 * m.mean() for m in mine], 100 * np.mean(theirs))
-                elif shared:
-                    test = stats.compare_learners(mine, theirs)
-                else:
-                    test = stats.compare_over_seeds([100 * m.mean() for m in mine], [100 * t.mean() for t in theirs])
-                if "mcnemar" in test:
-                    row["mcnemar"] = test["mcnemar"]
-                if other not in PLANNERS:
-                    row["probability_of_improvement"] = _poi([better * 100 * m.mean() for m in mine],
-                                                             [better * 100 * t.mean() for t in theirs])
-                out.append({**row, **_test_fields(test), "verdict": verdict(test["difference"], test["p"], better)})
+    for metric, better in (("collision", -1), ("success", 1)):
+        mine = [np.array(e["per_episode"]["outcome"]) == metric for e in evaluations[ours]]
+        theirs = [np.array(e["per_episode"]["outcome"]) == metric for e in evaluations[other]]
+        row = {"claim": 2, "statement": f"{'fewer collisions' if better < 0 else 'more successes'} than "
+               f"{other} at test", "comparison": f"{ours} vs {other}", "metric": f"test {metric} %",
+               "ours": stats.describe([100 * m.mean() for m in mine], stats.PERCENT),
+               "other": stats.describe([100 * t.mean() for t in theirs], stats.PERCENT)}
+        shared = stats.shared_episodes(evaluations[ours] + evaluations[other])
+        if other in PLANNERS and shared:
+            test = stats.compare_paired(mine, theirs)  # a planner is one run; every seed met its episodes
+        elif other in PLANNERS:  # results made before paired episodes (issue 18)
+            test = stats.compare_to_rate([100 * m.mean() for m in mine], 100 * np.mean(theirs))
+        elif shared:
+            test = stats.compare_learners(mine, theirs)
+        else:
+            test = stats.compare_over_seeds([100 * m.mean() for m in mine], [100 * t.mean() for t in theirs])
+        if "mcnemar" in test:
+            row["mcnemar"] = test["mcnemar"]
+        if other not in PLANNERS:
+            row["probability_of_improvement"] = _poi([better * 100 * m.mean() for m in mine],
+                                                     [better * 100 * t.mean() for t in theirs])
+        out.append({**row, **_test_fields(test), "verdict": verdict(test["difference"], test["p"], better)})
+    return out
+
+
+def best_planner(evaluations: dict[str, list[dict[str, Any]]]) -> str | None:
+    """The planner with the highest success % minus collision % on the test episodes."""
+    def score(planner: str) -> float:
+        outcomes = np.concatenate([e["per_episode"]["outcome"] for e in evaluations[planner]])
+        return float(np.mean(outcomes == "success") - np.mean(outcomes == "collision"))
+    planners = [p for p in PLANNERS if p in evaluations]
+    return max(planners, key=score) if planners else None
+
+
+def ahead_of_best_planner(evaluations: dict[str, list[dict[str, Any]]]) -> list[dict[str, Any]]:
+    """Every learned agent, the primitive one too, against the best planner on both metrics (issue 19's
+    target: a learned agent ahead of it on collision and success, each significant by a paired test)."""
+    planner = best_planner(evaluations)
+    out = []
+    for agent in (a for a in (*OURS, "primitive") if a in evaluations and planner):
+        rows = _test_rows(evaluations, agent, planner)
+        out.append({"agent": agent, "planner": planner, "rows": rows,
+                    "ahead": all(r["verdict"] == "reproduced" for r in rows)})
     return out
 
 
@@ -155,16 +184,31 @@ def markdown(found: dict[str, Any]) -> str:
              f"p < {ALPHA}.", "",
              "| claim | comparison | metric | ours | other | difference | test | p | verdict |",
              "|---:|---|---|---|---|---|---|---:|---|"]
-    for c in found["claims"]:
-        low, high = c["interval"]
-        extra = f"; McNemar p = {c['mcnemar']['p']:.2g}" if "mcnemar" in c else ""
-        poi = c.get("probability_of_improvement")
-        extra += f"; P(improvement) = {poi['value']:.2f} [{poi['interval'][0]:.2f}, {poi['interval'][1]:.2f}]" \
-            if poi else ""
-        lines.append(f"| {c['claim']} | {c['comparison']} | {c['metric']} | {stats.format_mean(c['ours'])} | "
-                     f"{stats.format_mean(c['other'])} | {c['difference']:+.1f} [{low:+.1f}, {high:+.1f}] | "
-                     f"{c['test']}{extra} | {c['p']:.2g} | **{c['verdict']}** |")
+    lines += [_row(c) for c in found["claims"]]
+    ahead = found.get("ahead_of_best_planner") or []
+    if ahead:
+        lines += ["", f"## Each learned agent against the best planner ({ahead[0]['planner'].upper()}, the highest "
+                  "success - collision on these test episodes)", "",
+                  "Ahead means both rows reproduced: fewer collisions and more successes, each at p < "
+                  f"{ALPHA} by the paired test.", "",
+                  "| agent | collision %: agent / planner, difference, p | success %: agent / planner, difference, p "
+                  "| ahead on both |", "|---|---|---|---|"]
+        for a in ahead:
+            cells = [f"{stats.format_mean(r['ours'])} / {stats.format_mean(r['other'])}, {r['difference']:+.1f} "
+                     f"[{r['interval'][0]:+.1f}, {r['interval'][1]:+.1f}], p = {r['p']:.2g}" for r in a["rows"]]
+            lines.append(f"| {a['agent']} | {cells[0]} | {cells[1]} | **{'yes' if a['ahead'] else 'no'}** |")
     return "\n".join(lines) + "\n"
+
+
+def _row(c: dict[str, Any]) -> str:
+    low, high = c["interval"]
+    extra = f"; McNemar p = {c['mcnemar']['p']:.2g}" if "mcnemar" in c else ""
+    poi = c.get("probability_of_improvement")
+    if poi:
+        extra += f"; P(improvement) = {poi['value']:.2f} [{poi['interval'][0]:.2f}, {poi['interval'][1]:.2f}]"
+    return (f"| {c['claim']} | {c['comparison']} | {c['metric']} | {stats.format_mean(c['ours'])} | "
+            f"{stats.format_mean(c['other'])} | {c['difference']:+.1f} [{low:+.1f}, {high:+.1f}] | "
+            f"{c['test']}{extra} | {c['p']:.2g} | **{c['verdict']}** |")
 
 
 def _made_by(code: dict[str, Any]) -> str:
