@@ -1,8 +1,10 @@
 #!/bin/bash
-# Issue 19's headline runs of the best coarser learner (preset tuned, decision interval 8), 10 training seeds,
-# 1,000 paired test episodes: `scripts/headline_issue19.sh p0.01|p0|p0.005|p0.02`, then `advdrive claims`.
-# The first 5 seeds at p = 0.01 and p = 0 are issue 18's reruns; they resume from their runs folders.
-# Rerun to resume.
+# Issue 19's headline runs, 1,000 paired test episodes each, then `advdrive claims`:
+#   scripts/headline_issue19.sh p0.01|p0|p0.005|p0.02     the best coarser learner (preset tuned, interval 8);
+#       the first 5 seeds at p = 0.01 and p = 0 are issue 18's reruns and resume from their runs folders
+#   scripts/headline_issue19.sh i1-p0.01|i1-p0            the best single-step learner on validation episodes
+#       so far (docs/single-step.md: arm tuned_i1_nstep24_gamma9987_slow_al, the tuned preset with --hp on top)
+# 10 training seeds at p = 0.01 and 0, 5 at 0.005 and 0.02. Rerun to resume.
 cd "$(dirname "$0")/.." || exit 1
 export SDL_VIDEODRIVER=dummy
 mkdir -p logs
@@ -11,9 +13,13 @@ case $1 in
   p0.01) args=(--seeds 10 --runs runs/rerun18) ;;
   p0) args=(--seeds 10 --set adversary_lane_change_prob=0 --runs runs/rerun18-p0) ;;
   p0.005|p0.02) args=(--seeds 5 --set adversary_lane_change_prob=${1#p} --runs runs/headline-$1) ;;
-  *) echo "usage: $0 p0.01|p0|p0.005|p0.02" >&2; exit 2 ;;
+  i1-p0.01|i1-p0) prob=${1#i1-p}
+     args=(--seeds 10 --set adversary_lane_change_prob=$prob --runs runs/headline-$1 --hp decision_interval=1
+           --hp n_step=24 --hp gamma=0.99874 --hp train_frequency=32 --hp target_update_steps=800
+           --hp advantage_alpha=0.9) ;;
+  *) echo "usage: $0 p0.01|p0|p0.005|p0.02|i1-p0.01|i1-p0" >&2; exit 2 ;;
 esac
-out=results/headline/interval8-$1
+case $1 in i1-*) out=results/headline/interval1-${1#i1-} ;; *) out=results/headline/interval8-$1 ;; esac
 t0=$(date +%s)
 echo "$(date -Is) start $1: ${base[*]} ${args[*]} --out $out" >> logs/headline.log
 .venv/bin/advdrive reproduce "${base[@]}" "${args[@]}" --out $out > "logs/headline-$1.out" 2> "logs/headline-$1.err"
