@@ -96,10 +96,14 @@ ARMS |= {
     # the decision-interval axis at the same horizon in simulated time: interval k, n = 24 / k, gamma = 0.99 ** (k / 8)
     "tuned_i2_nstep12_gamma9975": _tuned(decision_interval=2, n_step=12, gamma=0.99749),
     "tuned_i4_nstep6_gamma9950": _tuned(decision_interval=4, n_step=6, gamma=0.99499),
+    # item 3's leave-one-out: the tuned preset without one of its options (without interval 8 it is `tuned_i1`)
+    "tuned_no_motion": _tuned(scenario={"grid_motion_channel": False}),
+    "tuned_no_nstep": _tuned(n_step=1),
+    "tuned_no_select": _tuned(snapshot_every=0),
 }
 # the arm each arm is set against (the paper's preset unless named here): at 16 ms, the tuned learner at interval 8,
 # the target to match
-REFERENCE = {arm: "tuned" for arm in ARMS if arm.startswith("tuned_i")}
+REFERENCE = {arm: "tuned" for arm in ARMS if arm.startswith(("tuned_i", "tuned_no_"))}
 # one option tested directly: (arm, the same arm without the option, what it tests); in every summary that has both
 CONTRASTS = (
     ("motion_interval8_nstep3", "interval8_nstep3", "the motion channel"),
