@@ -122,3 +122,46 @@ def test_same_seed_same_run_different_seed_differs(tmp_path):
     assert a == b
     assert a != c
     assert np.isfinite([row["return"] for row in a]).all()
+
+
+def _snapshots(run_dir):
+    from safetensors.torch import load_file
+
+    from advdrive.agents.checkpoint import snapshots
+    return {episode: load_file(path) for episode, path in snapshots(run_dir)}
+
+
+def test_snapshots_of_the_weight_average_resume_alike_and_differ_from_the_online_weights(tmp_path):
+    options = dict(SMALL, snapshot_every=10, snapshot_average=0.05)
+    cfg = DQNConfig(agent="primitive", seed=3, **options)
+    train(cfg, tmp_path / "straight", progress=False)
+    resumed = tmp_path / "resumed"
+    _kill_part_way(f"from advdrive.agents import DQNConfig, train; "
+                   f"train(DQNConfig(agent='primitive', seed=3, **{options!r}), {str(resumed)!r}, progress=False)",
+                   [resumed])
+    assert 0 < len(read_log(resumed)) < cfg.episodes, "the kill must land part way"
+    train(cfg, resumed, progress=False)
+    _assert_same_run(tmp_path / "straight", resumed)
+    straight, again = _snapshots(tmp_path / "straight"), _snapshots(resumed)
+    assert sorted(straight) == [10, 20, 30, 40]
+    for episode, tensors in straight.items():
+        assert all(torch.equal(tensors[k], again[episode][k]) for k in tensors), episode
+    final = _weights(tmp_path / "straight")  # the online weights at episode 40, not their average
+    assert not all(torch.equal(final[k], straight[40][k]) for k in final)
+
+
+def test_an_average_of_rate_one_is_the_online_weights(tmp_path):
+    """tau = 1 replaces the average by the online weights after every update: the snapshots are bit for bit
+    those of a run without averaging."""
+    plain = dict(SMALL, episodes=20, snapshot_every=10, checkpoint_minutes=5.0)
+    train(DQNConfig(agent="primitive", seed=3, **plain), tmp_path / "online", progress=False)
+    train(DQNConfig(agent="primitive", seed=3, **plain, snapshot_average=1.0), tmp_path / "average", progress=False)
+    online, average = _snapshots(tmp_path / "online"), _snapshots(tmp_path / "average")
+    assert sorted(online) == sorted(average) == [10, 20]
+    for episode, tensors in online.items():
+        assert all(torch.equal(tensors[k], average[episode][k]) for k in tensors), episode
+
+
+def test_a_weight_average_without_snapshots_is_refused():
+    with pytest.raises(ValueError, match=r"snapshot_average.*snapshot_every > 0"):
+        DQNConfig(snapshot_average=0.01)

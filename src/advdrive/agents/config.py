@@ -88,6 +88,9 @@ class DQNConfig:
     munchausen_tau: float = setting(0.03, 0.0, 100.0, "Munchausen DQN's entropy temperature (theirs: 0.03)",
                                     lo_open=True)
     snapshot_every: int = setting(0, 0, doc="training episodes between snapshots for checkpoint selection; 0: none")
+    snapshot_average: float = setting(0.0, 0.0, 1.0, "tau of an average of the online weights kept beside them, "
+                                                     "average <- tau * online + (1 - tau) * average per update; "
+                                                     "snapshots are taken of it; 0: of the online weights")
     select_episodes: int = setting(200, 1, doc="episodes per snapshot on the selection seeds (advdrive.selection)")
     scenario: ScenarioConfig = setting(default_factory=ScenarioConfig)
 
@@ -100,6 +103,10 @@ class DQNConfig:
             require(not self.double_dqn and self.advantage_alpha == 0, "DQNConfig.munchausen_alpha",
                     "replaces the max of the TD target: use it without double_dqn and advantage_alpha, got "
                     f"double_dqn={self.double_dqn}, advantage_alpha={self.advantage_alpha}")
+        if self.snapshot_average > 0:
+            require(self.snapshot_every > 0, "DQNConfig.snapshot_average",
+                    f"averages the weights that snapshots are taken of: set snapshot_every > 0 too, got "
+                    f"snapshot_every={self.snapshot_every}")
         sizes = [self.obs_size, *self.hidden_sizes, self.n_actions + 1]
         weights = sum(a * b for a, b in zip(sizes, sizes[1:], strict=False))
         require(weights <= MAX_NETWORK_WEIGHTS, "DQNConfig.hidden_sizes",

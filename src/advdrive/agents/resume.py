@@ -34,6 +34,8 @@ def get_learner_state(trainer: Trainer, k: int) -> dict[str, np.ndarray]:
     A finished learner has no future: its replay buffer (GBs) is left out of its last checkpoint."""
     learner = trainer.learners[k]
     arrays = {f"target.{name}": v.numpy() for name, v in trainer.target.state_dict(k).items()}
+    if trainer.average is not None:
+        arrays.update({f"average.{name}": v.numpy() for name, v in trainer.average.state_dict(k).items()})
     arrays.update(adam_arrays(trainer.optimizer, trainer.online, k))
     if not learner.finished:
         arrays.update(learner.replay.get_state())
@@ -58,8 +60,9 @@ def set_learner_state(trainer: Trainer, k: int, model: dict[str, torch.Tensor], 
         raise ValueError(f"{learner.run_dir}: learners resumed together must be at the same vector step, "
                          f"got {step} and {(trainer.vector_steps, trainer.updates)}")
     trainer.online.load_state_dict(k, model)
-    trainer.target.load_state_dict(k, {name[len("target."):]: torch.from_numpy(v)
-                                       for name, v in arrays.items() if name.startswith("target.")})
+    trainer.target.load_state_dict(k, _prefixed(arrays, "target."))
+    if trainer.average is not None:
+        trainer.average.load_state_dict(k, _prefixed(arrays, "average."))
     load_adam_arrays(trainer.optimizer, trainer.online, k, arrays)
     learner.replay.set_state(arrays)
     learner.env_steps = int(arrays["counters"][2])
@@ -74,6 +77,10 @@ def set_learner_state(trainer: Trainer, k: int, model: dict[str, torch.Tensor], 
         trainer.rows_of(getattr(trainer.book, field_name), k)[...] = arrays[f"episode.{name}"]
 
 
+def _prefixed(arrays: dict[str, np.ndarray], prefix: str) -> dict[str, torch.Tensor]:
+    return {name[len(prefix):]: torch.from_numpy(v) for name, v in arrays.items() if name.startswith(prefix)}
+
+
 def keep_learners(trainer: Trainer, keep: list[int]) -> None:
     """Go on with the learners ``keep`` only: their network slices, Adam moments, envs and episodes."""
     n = trainer.cfg.num_envs
@@ -83,6 +90,8 @@ def keep_learners(trainer: Trainer, keep: list[int]) -> None:
     moments = [adam_arrays(trainer.optimizer, trainer.online, k) for k in keep]
     trainer.learners = [trainer.learners[k] for k in keep]
     trainer.online, trainer.target = trainer.online.keep(keep), trainer.target.keep(keep)
+    if trainer.average is not None:
+        trainer.average = trainer.average.keep(keep)
     trainer.optimizer = trainer.make_optimizer()
     for k, arrays in enumerate(moments):
         load_adam_arrays(trainer.optimizer, trainer.online, k, arrays)

@@ -73,6 +73,8 @@ class Trainer:
             learner.run_dir.mkdir(parents=True, exist_ok=True)
         nets = fresh_networks(cfgs)
         self.online, self.target = StackedQ.from_networks(nets), StackedQ.from_networks(nets)
+        # the weights snapshots are taken of: an average of the online ones (snapshot_average), or they
+        self.average = StackedQ.from_networks(nets) if cfg.snapshot_average > 0 else None
         self.optimizer = self.make_optimizer()
         self.env = self.make_env(cfg.num_envs * len(cfgs))
         self.vector_steps, self.updates, self.pending_updates = 0, 0, 0.0
@@ -189,6 +191,8 @@ class Trainer:
                                                  td_abs[k].numpy(), cfg.priority_alpha)
         if cfg.target_polyak > 0.0:
             self.target.blend_from(self.online, cfg.target_polyak)
+        if self.average is not None:
+            self.average.blend_from(self.online, cfg.snapshot_average)
 
     def _log_episodes(self, dones, counted, infos) -> list[dict[str, Any]]:
         """A log row for each episode that ended (per learner in env order, up to its budget)."""
@@ -207,7 +211,8 @@ class Trainer:
             checkpoint.append_log_row(learner.run_dir, row)
             every = learner.cfg.snapshot_every
             if every and len(learner.log) % every == 0:  # a rerun from an earlier checkpoint rewrites it alike
-                checkpoint.save_snapshot(learner.run_dir, len(learner.log), self.online.state_dict(k),
+                snapshot = self.online if self.average is None else self.average
+                checkpoint.save_snapshot(learner.run_dir, len(learner.log), snapshot.state_dict(k),
                                          learner.cfg.to_dict())
             if learner.writer is not None:
                 write_scalars(learner.writer, row)
