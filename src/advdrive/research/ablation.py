@@ -98,6 +98,11 @@ ARMS |= {
     "tuned_i1_nstep24_gamma9987_slow_al_avg": _tuned(decision_interval=1, n_step=24, gamma=0.99874,
                                                      train_frequency=32, target_update_steps=800,
                                                      advantage_alpha=0.9, snapshot_average=0.001),
+    # H8, target smoothing: Polyak targets with the hard copies' mean lag (a copy every 800 steps is every 25
+    # updates at a gradient step per 32 steps: tau = 1 / 25)
+    "tuned_i1_nstep24_gamma9987_slow_al_polyak": _tuned(decision_interval=1, n_step=24, gamma=0.99874,
+                                                        train_frequency=32, target_update_steps=800,
+                                                        advantage_alpha=0.9, target_polyak=0.04),
     # the decision-interval axis at the same horizon in simulated time: interval k, n = 24 / k, gamma = 0.99 ** (k / 8)
     "tuned_i2_nstep12_gamma9975": _tuned(decision_interval=2, n_step=12, gamma=0.99749),
     "tuned_i4_nstep6_gamma9950": _tuned(decision_interval=4, n_step=6, gamma=0.99499),
@@ -118,6 +123,7 @@ CONTRASTS = (
     ("tuned_i1_nstep24_gamma9987_slow_al_per", "tuned_i1_nstep24_gamma9987_slow_al", "prioritised replay at 16 ms"),
     ("tuned_i1_nstep24_gamma9987_slow_al_b256", "tuned_i1_nstep24_gamma9987_slow_al", "batch 256 at 16 ms"),
     ("tuned_i1_nstep24_gamma9987_slow_al_avg", "tuned_i1_nstep24_gamma9987_slow_al", "weight averaging at 16 ms"),
+    ("tuned_i1_nstep24_gamma9987_slow_al_polyak", "tuned_i1_nstep24_gamma9987_slow_al", "Polyak targets at 16 ms"),
 )
 DEFAULT_ARMS = "baseline,interval4,interval8,double,dueling,n_step3,polyak,combo"
 METRICS = ("collision", "success", "safety", "timeout")
