@@ -73,7 +73,7 @@ class Trainer:
             learner.run_dir.mkdir(parents=True, exist_ok=True)
         nets = fresh_networks(cfgs)
         self.online, self.target = StackedQ.from_networks(nets), StackedQ.from_networks(nets)
-        # the weights snapshots are taken of: an average of the online ones (snapshot_average), or they
+        # with snapshot_average, snapshots are taken of this average of the online weights instead of them
         self.average = StackedQ.from_networks(nets) if cfg.snapshot_average > 0 else None
         self.optimizer = self.make_optimizer()
         self.env = self.make_env(cfg.num_envs * len(cfgs))
