@@ -67,6 +67,10 @@ ARMS: dict[str, dict] = {
 # issue 19: the tuned preset (interval 8, 3-step returns, motion channel, a snapshot every 500 episodes) at one
 # decision per simulator step, the paper's 16 ms. At interval 8 a decision's gamma 0.99 spans 128 ms; per
 # simulator step the same horizon is 0.99 ** (1 / 8) = 0.99874, and 24 steps are interval 8's 3-step return.
+# SLOW is that horizon with interval 8's update rate per simulated second (a gradient step per 32 steps, a target
+# copy per 800); SLOW_AL adds advantage learning, the best 16 ms learner so far, which H6-H8 build on.
+SLOW = {"decision_interval": 1, "n_step": 24, "gamma": 0.99874, "train_frequency": 32, "target_update_steps": 800}
+SLOW_AL = {**SLOW, "advantage_alpha": 0.9}
 ARMS |= {
     "tuned": _tuned(),
     "tuned_i1": _tuned(decision_interval=1),
@@ -76,33 +80,22 @@ ARMS |= {
     # the action gap: advantage learning (Bellemare et al. 2016) widens it 1 / (1 - alpha) = 10x
     "tuned_i1_nstep24_gamma9987_al": _tuned(decision_interval=1, n_step=24, gamma=0.99874, advantage_alpha=0.9),
     # the update rate per simulated second: interval 8's (a gradient step per 32 steps, a target copy per 800)
-    "tuned_i1_nstep24_gamma9987_slow": _tuned(decision_interval=1, n_step=24, gamma=0.99874, train_frequency=32,
-                                              target_update_steps=800),
-    "tuned_i1_nstep24_gamma9987_slow_al": _tuned(decision_interval=1, n_step=24, gamma=0.99874, train_frequency=32,
-                                                 target_update_steps=800, advantage_alpha=0.9),
+    "tuned_i1_nstep24_gamma9987_slow": _tuned(**SLOW),
+    "tuned_i1_nstep24_gamma9987_slow_al": _tuned(**SLOW_AL),
     # the other action-gap operator: Munchausen DQN (Vieillard et al. 2020, their alpha and tau)
-    "tuned_i1_nstep24_gamma9987_slow_m": _tuned(decision_interval=1, n_step=24, gamma=0.99874, train_frequency=32,
-                                                target_update_steps=800, munchausen_alpha=0.9),
+    "tuned_i1_nstep24_gamma9987_slow_m": _tuned(**SLOW, munchausen_alpha=0.9),
     # H6, the rare fatal switch: at 16 ms the decision that starts a lane change is 1 transition in about 400 per
     # episode (1 in 50 at interval 8), so at the same samples per simulated second it is replayed 8x less often;
     # prioritised replay (Schaul et al. 2016) samples it by its TD error, a batch of 256 restores interval 8's
     # replays per transition
-    "tuned_i1_nstep24_gamma9987_slow_al_per": _tuned(decision_interval=1, n_step=24, gamma=0.99874,
-                                                     train_frequency=32, target_update_steps=800,
-                                                     advantage_alpha=0.9, prioritized_replay=True),
-    "tuned_i1_nstep24_gamma9987_slow_al_b256": _tuned(decision_interval=1, n_step=24, gamma=0.99874,
-                                                      train_frequency=32, target_update_steps=800,
-                                                      advantage_alpha=0.9, batch_size=256),
+    "tuned_i1_nstep24_gamma9987_slow_al_per": _tuned(**SLOW_AL, prioritized_replay=True),
+    "tuned_i1_nstep24_gamma9987_slow_al_b256": _tuned(**SLOW_AL, batch_size=256),
     # H7, the snapshot-to-snapshot scatter: snapshots of an average of the weights (time constant 1,000 updates,
     # about 80 training episodes at 16 ms) in place of the online weights
-    "tuned_i1_nstep24_gamma9987_slow_al_avg": _tuned(decision_interval=1, n_step=24, gamma=0.99874,
-                                                     train_frequency=32, target_update_steps=800,
-                                                     advantage_alpha=0.9, snapshot_average=0.001),
+    "tuned_i1_nstep24_gamma9987_slow_al_avg": _tuned(**SLOW_AL, snapshot_average=0.001),
     # H8, target smoothing: Polyak targets with the hard copies' mean lag (a copy every 800 steps is every 25
     # updates at a gradient step per 32 steps: tau = 1 / 25)
-    "tuned_i1_nstep24_gamma9987_slow_al_polyak": _tuned(decision_interval=1, n_step=24, gamma=0.99874,
-                                                        train_frequency=32, target_update_steps=800,
-                                                        advantage_alpha=0.9, target_polyak=0.04),
+    "tuned_i1_nstep24_gamma9987_slow_al_polyak": _tuned(**SLOW_AL, target_polyak=0.04),
     # the decision-interval axis at the same horizon in simulated time: interval k, n = 24 / k, gamma = 0.99 ** (k / 8)
     "tuned_i2_nstep12_gamma9975": _tuned(decision_interval=2, n_step=12, gamma=0.99749),
     "tuned_i4_nstep6_gamma9950": _tuned(decision_interval=4, n_step=6, gamma=0.99499),
