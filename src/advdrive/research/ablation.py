@@ -96,6 +96,9 @@ ARMS |= {
     # H8, target smoothing: Polyak targets with the hard copies' mean lag (a copy every 800 steps is every 25
     # updates at a gradient step per 32 steps: tau = 1 / 25)
     "tuned_i1_nstep24_gamma9987_slow_al_polyak": _tuned(**SLOW_AL, target_polyak=0.04),
+    # H9, exploration in simulated time: epsilon is per decision, so at 16 ms a random action (a random switch
+    # among them) comes 8x as often per simulated second; epsilon / 8 restores interval 8's rate
+    "tuned_i1_nstep24_gamma9987_slow_al_eps8": _tuned(**SLOW_AL, epsilon_start=0.0125, epsilon_end=0.0025),
     # the decision-interval axis at the same horizon in simulated time: interval k, n = 24 / k, gamma = 0.99 ** (k / 8)
     "tuned_i2_nstep12_gamma9975": _tuned(decision_interval=2, n_step=12, gamma=0.99749),
     "tuned_i4_nstep6_gamma9950": _tuned(decision_interval=4, n_step=6, gamma=0.99499),
@@ -117,6 +120,7 @@ CONTRASTS = (
     ("tuned_i1_nstep24_gamma9987_slow_al_b256", "tuned_i1_nstep24_gamma9987_slow_al", "batch 256 at 16 ms"),
     ("tuned_i1_nstep24_gamma9987_slow_al_avg", "tuned_i1_nstep24_gamma9987_slow_al", "weight averaging at 16 ms"),
     ("tuned_i1_nstep24_gamma9987_slow_al_polyak", "tuned_i1_nstep24_gamma9987_slow_al", "Polyak targets at 16 ms"),
+    ("tuned_i1_nstep24_gamma9987_slow_al_eps8", "tuned_i1_nstep24_gamma9987_slow_al", "exploration / 8 at 16 ms"),
 )
 DEFAULT_ARMS = "baseline,interval4,interval8,double,dueling,n_step3,polyak,combo"
 METRICS = ("collision", "success", "safety", "timeout")
