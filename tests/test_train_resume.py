@@ -46,7 +46,8 @@ def _assert_same_run(a, b):
 
 
 @pytest.mark.parametrize(("agent", "options"), [("primitive", {}), ("ours-p1", {}),
-                                                 ("primitive", {"prioritized_replay": True, "n_step": 3})])
+                                                 ("primitive", {"prioritized_replay": True, "n_step": 3}),
+                                                 ("primitive", {"lr_decay_steps": 3_000, "learning_rate_end": 1e-6})])
 def test_killed_run_resumes_to_the_same_weights_and_log(tmp_path, agent, options):
     cfg = DQNConfig(agent=agent, seed=3, **SMALL, **options)
     train(cfg, tmp_path / "straight", progress=False)
@@ -165,3 +166,23 @@ def test_an_average_of_rate_one_is_the_online_weights(tmp_path):
 def test_a_weight_average_without_snapshots_is_refused():
     with pytest.raises(ValueError, match=r"snapshot_average.*snapshot_every > 0"):
         DQNConfig(snapshot_average=0.01)
+
+
+def test_the_learning_rate_falls_linearly_in_env_steps_then_stays():
+    from advdrive.agents.update import learning_rate_at
+    cfg = DQNConfig(learning_rate=1e-4, learning_rate_end=2e-5, lr_decay_steps=1_000)
+    assert [learning_rate_at(s, cfg) for s in (0, 500, 1_000, 50_000)] == pytest.approx([1e-4, 6e-5, 2e-5, 2e-5])
+    assert learning_rate_at(10**9, DQNConfig(learning_rate=3e-4)) == 3e-4  # lr_decay_steps 0: constant
+
+
+def test_a_decay_to_the_same_rate_is_the_constant_run_and_a_decay_to_less_is_not(tmp_path):
+    plain = dict(SMALL, episodes=20, checkpoint_minutes=5.0)
+    constant = train(DQNConfig(seed=3, **plain), tmp_path / "constant", progress=False)
+    flat = train(DQNConfig(seed=3, **plain, lr_decay_steps=1_000, learning_rate_end=1e-4), tmp_path / "flat",
+                 progress=False)
+    train(DQNConfig(seed=3, **plain, lr_decay_steps=1_000, learning_rate_end=1e-6), tmp_path / "falling",
+          progress=False)
+    assert constant == flat
+    _assert_same_run(tmp_path / "constant", tmp_path / "flat")
+    wa, wc = _weights(tmp_path / "constant"), _weights(tmp_path / "falling")
+    assert not all(torch.equal(wa[k], wc[k]) for k in wa)

@@ -54,6 +54,9 @@ class DQNConfig:
     episodes: int = setting(10_000, 1, doc="paper: training finishes in 10,000 episodes")
     seed: int = setting(0, 0)
     learning_rate: float = setting(1e-4, 0.0, 1.0, "paper", lo_open=True)
+    learning_rate_end: float = setting(1e-5, 0.0, 1.0, "the learning rate after lr_decay_steps (with them > 0)")
+    lr_decay_steps: int = setting(0, 0, doc="env steps over which the learning rate falls linearly from "
+                                            "learning_rate to learning_rate_end, then stays; 0: constant")
     buffer_size: int = setting(1_000_000, 1, doc="paper: replay buffer of 10^6 transitions")
     gamma: float = setting(0.99, 0.0, 1.0, "paper")
     target_update_steps: int = setting(100, 1, doc="paper: target network update frequency 100 (env steps)")

@@ -27,7 +27,7 @@ from .config import DQNConfig, check_stack
 from .monitor import ProgressBar, StopRequest, tensorboard, write_scalars
 from .networks import StackedQ, fresh_networks
 from .replay import ReplayBuffer, sample_stacked
-from .update import dqn_update, epsilon_at, make_optimizer, priority_beta_at
+from .update import dqn_update, epsilon_at, learning_rate_at, make_optimizer, priority_beta_at
 
 
 @dataclass
@@ -182,6 +182,9 @@ class Trainer:
         betas = [priority_beta_at(len(learner.log), cfg) for learner in learners] if cfg.prioritized_replay else None
         batch = sample_stacked([learner.replay for learner in learners], [learner.rng for learner in learners],
                                cfg.batch_size, cfg.n_step, cfg.gamma, betas)
+        if cfg.lr_decay_steps > 0:
+            for group in self.optimizer.param_groups:
+                group["lr"] = learning_rate_at(self.vector_steps * cfg.num_envs, cfg)
         _, td_abs = dqn_update(self.online, self.target, self.optimizer, batch, cfg.gamma, cfg.max_grad_norm,
                                cfg.double_dqn, cfg.advantage_alpha,
                                (cfg.munchausen_alpha, cfg.munchausen_tau) if cfg.munchausen_alpha > 0 else None)

@@ -1,6 +1,6 @@
 """The DQN update (Mnih et al. 2015, with the options of docs/agents.md): TD targets, one Huber-loss
 gradient step of every stacked learner with per-learner gradient clipping, and the schedules
-(epsilon, the importance-sampling exponent) that depend on how far training is.
+(epsilon, the importance-sampling exponent, the learning rate) that depend on how far training is.
 """
 
 from __future__ import annotations
@@ -23,6 +23,15 @@ def epsilon_at(episode: int, cfg: DQNConfig) -> float:
 def priority_beta_at(episode: int, cfg: DQNConfig) -> float:
     """Importance-sampling exponent: linear from priority_beta at episode 0 to 1 at the last."""
     return cfg.priority_beta + (1.0 - cfg.priority_beta) * min(1.0, episode / cfg.episodes)
+
+
+def learning_rate_at(env_steps: int, cfg: DQNConfig) -> float:
+    """Linear from learning_rate at step 0 to learning_rate_end at lr_decay_steps, then constant. In env steps,
+    not episodes: the learners of a stack share one optimizer and step together, so they share this rate."""
+    if cfg.lr_decay_steps == 0:
+        return cfg.learning_rate
+    frac = min(1.0, env_steps / cfg.lr_decay_steps)
+    return cfg.learning_rate + frac * (cfg.learning_rate_end - cfg.learning_rate)
 
 
 def td_targets(target: StackedQ, batch: dict[str, torch.Tensor], gamma: float,
