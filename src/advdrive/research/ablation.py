@@ -99,6 +99,10 @@ ARMS |= {
     # H9, exploration in simulated time: epsilon is per decision, so at 16 ms a random action (a random switch
     # among them) comes 8x as often per simulated second; epsilon / 8 restores interval 8's rate
     "tuned_i1_nstep24_gamma9987_slow_al_eps8": _tuned(**SLOW_AL, epsilon_start=0.0125, epsilon_end=0.0025),
+    # H10, SGD noise against a fine boundary: the learning rate falls tenfold over the first 400,000 env steps
+    # (about 2,000 of 3,000 training episodes at 16 ms), so the last third trains at 1e-5
+    "tuned_i1_nstep24_gamma9987_slow_al_eps8_lr": _tuned(**SLOW_AL, epsilon_start=0.0125, epsilon_end=0.0025,
+                                                         lr_decay_steps=400_000, learning_rate_end=1e-5),
     # the decision-interval axis at the same horizon in simulated time: interval k, n = 24 / k, gamma = 0.99 ** (k / 8)
     "tuned_i2_nstep12_gamma9975": _tuned(decision_interval=2, n_step=12, gamma=0.99749),
     "tuned_i4_nstep6_gamma9950": _tuned(decision_interval=4, n_step=6, gamma=0.99499),
@@ -121,6 +125,8 @@ CONTRASTS = (
     ("tuned_i1_nstep24_gamma9987_slow_al_avg", "tuned_i1_nstep24_gamma9987_slow_al", "weight averaging at 16 ms"),
     ("tuned_i1_nstep24_gamma9987_slow_al_polyak", "tuned_i1_nstep24_gamma9987_slow_al", "Polyak targets at 16 ms"),
     ("tuned_i1_nstep24_gamma9987_slow_al_eps8", "tuned_i1_nstep24_gamma9987_slow_al", "exploration / 8 at 16 ms"),
+    ("tuned_i1_nstep24_gamma9987_slow_al_eps8_lr", "tuned_i1_nstep24_gamma9987_slow_al_eps8",
+     "a falling learning rate at 16 ms"),
 )
 DEFAULT_ARMS = "baseline,interval4,interval8,double,dueling,n_step3,polyak,combo"
 METRICS = ("collision", "success", "safety", "timeout")
