@@ -46,8 +46,8 @@ def _assert_same_run(a, b):
 
 
 @pytest.mark.parametrize(("agent", "options"), [("primitive", {}), ("ours-p1", {}),
-                                                 ("primitive", {"prioritized_replay": True, "n_step": 3}),
-                                                 ("primitive", {"lr_decay_steps": 3_000, "learning_rate_end": 1e-6})])
+                                                 ("primitive", {"prioritized_replay": True, "n_step": 3,
+                                                                "lr_decay_steps": 3_000, "learning_rate_end": 1e-6})])
 def test_killed_run_resumes_to_the_same_weights_and_log(tmp_path, agent, options):
     cfg = DQNConfig(agent=agent, seed=3, **SMALL, **options)
     train(cfg, tmp_path / "straight", progress=False)
