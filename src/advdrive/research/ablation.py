@@ -99,8 +99,8 @@ ARMS |= {
     # H9, exploration in simulated time: epsilon is per decision, so at 16 ms a random action (a random switch
     # among them) comes 8x as often per simulated second; epsilon / 8 restores interval 8's rate
     "tuned_i1_nstep24_gamma9987_slow_al_eps8": _tuned(**SLOW_AL, epsilon_start=0.0125, epsilon_end=0.0025),
-    # H10, SGD noise against a fine boundary: the learning rate falls tenfold over the first 400,000 env steps
-    # (about 2,000 of 3,000 training episodes at 16 ms), so the last third trains at 1e-5
+    # H10, SGD noise against a fine boundary: the learning rate falls tenfold over a learner's first 400,000 env
+    # steps (ours-p1's long-episode seeds: about their first 1,000 of 3,000 episodes at 16 ms)
     "tuned_i1_nstep24_gamma9987_slow_al_eps8_lr": _tuned(**SLOW_AL, epsilon_start=0.0125, epsilon_end=0.0025,
                                                          lr_decay_steps=400_000, learning_rate_end=1e-5),
     # the decision-interval axis at the same horizon in simulated time: interval k, n = 24 / k, gamma = 0.99 ** (k / 8)
