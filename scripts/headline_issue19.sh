@@ -3,7 +3,8 @@
 #   scripts/headline_issue19.sh p0.01|p0|p0.005|p0.02     the best coarser learner (preset tuned, interval 8);
 #       the first 5 seeds at p = 0.01 and p = 0 are issue 18's reruns and resume from their runs folders
 #   scripts/headline_issue19.sh i1-p0.01|i1-p0            the best single-step learner on validation episodes
-#       so far (docs/single-step.md: arm tuned_i1_nstep24_gamma9987_slow_al, the tuned preset with --hp on top)
+#       so far for every agent (docs/single-step.md: arm tuned_i1_nstep24_gamma9987_slow_al_eps8, the tuned preset
+#       with --hp on top; H10's falling learning rate is left out until it is validated per agent)
 # 10 training seeds at p = 0.01 and 0, 5 at 0.005 and 0.02. Rerun to resume.
 cd "$(dirname "$0")/.." || exit 1
 export SDL_VIDEODRIVER=dummy
@@ -16,7 +17,7 @@ case $1 in
   i1-p0.01|i1-p0) prob=${1#i1-p}
      args=(--seeds 10 --set adversary_lane_change_prob=$prob --runs runs/headline-$1 --hp decision_interval=1
            --hp n_step=24 --hp gamma=0.99874 --hp train_frequency=32 --hp target_update_steps=800
-           --hp advantage_alpha=0.9) ;;
+           --hp advantage_alpha=0.9 --hp epsilon_start=0.0125 --hp epsilon_end=0.0025) ;;
   *) echo "usage: $0 p0.01|p0|p0.005|p0.02|i1-p0.01|i1-p0" >&2; exit 2 ;;
 esac
 case $1 in i1-*) out=results/headline/interval1-${1#i1-} ;; *) out=results/headline/interval8-$1 ;; esac
