@@ -71,6 +71,8 @@ ARMS: dict[str, dict] = {
 # copy per 800); SLOW_AL adds advantage learning, the best 16 ms learner so far, which H6-H8 build on.
 SLOW = {"decision_interval": 1, "n_step": 24, "gamma": 0.99874, "train_frequency": 32, "target_update_steps": 800}
 SLOW_AL = {**SLOW, "advantage_alpha": 0.9}
+# H9's exploration in simulated time: interval 8's epsilon (0.1 to 0.02 per decision) / 8 per simulator step
+SLOW_AL_EPS8 = {**SLOW_AL, "epsilon_start": 0.0125, "epsilon_end": 0.0025}
 ARMS |= {
     "tuned": _tuned(),
     "tuned_i1": _tuned(decision_interval=1),
@@ -98,11 +100,11 @@ ARMS |= {
     "tuned_i1_nstep24_gamma9987_slow_al_polyak": _tuned(**SLOW_AL, target_polyak=0.04),
     # H9, exploration in simulated time: epsilon is per decision, so at 16 ms a random action (a random switch
     # among them) comes 8x as often per simulated second; epsilon / 8 restores interval 8's rate
-    "tuned_i1_nstep24_gamma9987_slow_al_eps8": _tuned(**SLOW_AL, epsilon_start=0.0125, epsilon_end=0.0025),
+    "tuned_i1_nstep24_gamma9987_slow_al_eps8": _tuned(**SLOW_AL_EPS8),
     # H10, SGD noise against a fine boundary: the learning rate falls tenfold over a learner's first 400,000 env
     # steps (ours-p1's long-episode seeds: about their first 1,000 of 3,000 episodes at 16 ms)
-    "tuned_i1_nstep24_gamma9987_slow_al_eps8_lr": _tuned(**SLOW_AL, epsilon_start=0.0125, epsilon_end=0.0025,
-                                                         lr_decay_steps=400_000, learning_rate_end=1e-5),
+    "tuned_i1_nstep24_gamma9987_slow_al_eps8_lr": _tuned(**SLOW_AL_EPS8, lr_decay_steps=400_000,
+                                                         learning_rate_end=1e-5),
     # the decision-interval axis at the same horizon in simulated time: interval k, n = 24 / k, gamma = 0.99 ** (k / 8)
     "tuned_i2_nstep12_gamma9975": _tuned(decision_interval=2, n_step=12, gamma=0.99749),
     "tuned_i4_nstep6_gamma9950": _tuned(decision_interval=4, n_step=6, gamma=0.99499),
