@@ -105,6 +105,11 @@ ARMS |= {
     # steps (ours-p1's long-episode seeds: about their first 1,000 of 3,000 episodes at 16 ms)
     "tuned_i1_nstep24_gamma9987_slow_al_eps8_lr": _tuned(**SLOW_AL_EPS8, lr_decay_steps=400_000,
                                                          learning_rate_end=1e-5),
+    # H11, the schedule in an agent's own experience: primitive's episodes are about 3x shorter than ours-p1's, so
+    # over 400,000 env steps its rate was still falling when its 3,000 episodes ended; 150,000 is about half of its
+    # shortest seed's 3,000 episodes
+    "tuned_i1_nstep24_gamma9987_slow_al_eps8_lr150k": _tuned(**SLOW_AL_EPS8, lr_decay_steps=150_000,
+                                                             learning_rate_end=1e-5),
     # the decision-interval axis at the same horizon in simulated time: interval k, n = 24 / k, gamma = 0.99 ** (k / 8)
     "tuned_i2_nstep12_gamma9975": _tuned(decision_interval=2, n_step=12, gamma=0.99749),
     "tuned_i4_nstep6_gamma9950": _tuned(decision_interval=4, n_step=6, gamma=0.99499),
@@ -129,6 +134,8 @@ CONTRASTS = (
     ("tuned_i1_nstep24_gamma9987_slow_al_eps8", "tuned_i1_nstep24_gamma9987_slow_al", "exploration / 8 at 16 ms"),
     ("tuned_i1_nstep24_gamma9987_slow_al_eps8_lr", "tuned_i1_nstep24_gamma9987_slow_al_eps8",
      "a falling learning rate at 16 ms"),
+    ("tuned_i1_nstep24_gamma9987_slow_al_eps8_lr150k", "tuned_i1_nstep24_gamma9987_slow_al_eps8_lr",
+     "the learning rate's fall over 150,000 env steps, not 400,000"),
 )
 DEFAULT_ARMS = "baseline,interval4,interval8,double,dueling,n_step3,polyak,combo"
 METRICS = ("collision", "success", "safety", "timeout")
