@@ -179,3 +179,38 @@ def test_the_action_gap_is_the_best_q_minus_the_second_and_its_share_of_the_best
     assert gaps["gap_median"] == pytest.approx(0.05)  # of 0.05, 1.0 and 0 (a tie)
     assert gaps["gap_relative_median"] == pytest.approx(0.005)  # 0.005, 0.5, 0
     assert gaps["gap_under_1pct_share"] == pytest.approx(2 / 3)
+
+
+def _axis_row(arm, method, prob, collision, interval=None):
+    def stat(mean):
+        return {"n": 3, "mean": mean, "mean_low": mean - 1.0, "mean_high": mean + 1.0}
+
+    hp = {} if interval is None else {"decision_interval": interval}
+    return {"arm": arm, "hp": hp, "method": method, "adversary_prob": prob, "collision": stat(collision),
+            "success": stat(100 - collision)}
+
+
+def test_the_interval_axis_takes_one_arm_per_interval_and_leaves_out_what_has_not_run(tmp_path):
+    from advdrive.research import intervals
+
+    summary = {"rows": [_axis_row("tuned", "ours-p1", 0.0, 1.0, 8), _axis_row("tuned", "primitive", 0.0, 2.0, 8),
+                        _axis_row("baseline", "ours-p1", 0.0, 9.0), _axis_row("tuned", "ours-p1", 0.01, 5.0, 8),
+                        _axis_row("other", "ours-p1", 0.0, 3.0, 4)]}
+    rows = intervals.axis_rows(summary, ["baseline", "tuned", "not_run_yet"])
+    assert [(r["adversary_prob"], r["method"], r["decision_interval"], r["collision"]["mean"]) for r in rows] == [
+        (0.0, "ours-p1", 1, 9.0), (0.0, "ours-p1", 8, 1.0), (0.0, "primitive", 8, 2.0), (0.01, "ours-p1", 8, 5.0)]
+    table = intervals.markdown(rows)
+    assert "| ours-p1 | 9.0 [8.0, 10.0] / 91.0 [90.0, 92.0] (3 seeds) | 1.0 [0.0, 2.0] / 99.0 [98.0, 100.0]" in table
+    assert "| primitive | not run | 2.0" in table  # primitive has no interval-1 cell
+    intervals.figure(rows, tmp_path / "axis.png")
+    assert (tmp_path / "axis.png").read_bytes()[:4] == b"\x89PNG"
+
+
+def test_the_interval_axis_refuses_two_arms_at_one_interval_and_a_summary_without_any():
+    from advdrive.research import intervals
+
+    summary = {"rows": [_axis_row("tuned", "ours-p1", 0.0, 1.0, 8), _axis_row("other", "ours-p1", 0.0, 2.0, 8)]}
+    with pytest.raises(ValueError, match="'tuned' and 'other' both decide every 8 steps"):
+        intervals.axis_rows(summary, ["tuned", "other"])
+    with pytest.raises(ValueError, match="none of the arms"):
+        intervals.axis_rows(summary, ["missing"])

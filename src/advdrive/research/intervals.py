@@ -1,0 +1,101 @@
+"""The decision interval as an axis (issue 19, item 2): for each agent and adversary probability, collision
+and success of one learner ablation arm per decision interval, read from the ablation's ``summary.json``
+(``scripts/learner_ablation.py``). It trains and tests nothing; a cell not run yet is left out.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Any
+
+from ..agents.config import DQNConfig
+from ..files import save_figure_atomic
+
+METRICS = ("collision", "success")
+
+
+def interval_of(row: dict[str, Any]) -> int:
+    return int(row["hp"].get("decision_interval", DQNConfig().decision_interval))
+
+
+def axis_rows(summary: dict[str, Any], arms: list[str]) -> list[dict[str, Any]]:
+    """One row per (arm, agent, probability) of ``arms`` that the summary holds (an arm not run yet has none),
+    with its decision interval; no two arms may share an interval (they would be two points at one x)."""
+    by_interval: dict[int, str] = {}
+    rows = []
+    for arm in arms:
+        mine = [r for r in summary["rows"] if r["arm"] == arm]
+        if not mine:
+            continue
+        interval = interval_of(mine[0])
+        if interval in by_interval:
+            raise ValueError(f"arms {by_interval[interval]!r} and {arm!r} both decide every {interval} steps: "
+                             "give one arm per decision interval")
+        by_interval[interval] = arm
+        rows += [{"arm": arm, "decision_interval": interval, "method": r["method"],
+                  "adversary_prob": r["adversary_prob"], **{m: r[m] for m in METRICS}} for r in mine]
+    if not rows:
+        raise ValueError(f"none of the arms {arms} is in the summary; it holds "
+                         f"{sorted({r['arm'] for r in summary['rows']})}")
+    return sorted(rows, key=lambda r: (r["adversary_prob"], r["method"], r["decision_interval"]))
+
+
+def _cell(stat: dict[str, Any]) -> str:
+    return f"{stat['mean']:.1f} [{stat['mean_low']:.1f}, {stat['mean_high']:.1f}]"
+
+
+def markdown(rows: list[dict[str, Any]]) -> str:
+    """A table per probability: a line per agent, a column per interval, collision / success % (mean over seeds
+    [95% t interval])."""
+    intervals = sorted({r["decision_interval"] for r in rows})
+    out = ["# The decision interval as an axis (validation episodes)", "",
+           "Collision % / success %: mean over training seeds [95% Student t interval]; the first line names "
+           "the ablation arm of each interval. Made by `scripts/interval_axis.py` from the learner ablation's summary.",
+           ""]
+    for prob in sorted({r["adversary_prob"] for r in rows}):
+        at = [r for r in rows if r["adversary_prob"] == prob]
+        arm_of = {r["decision_interval"]: r["arm"] for r in at}
+        out += [f"## p = {prob:g}", "",
+                "| agent | " + " | ".join(f"interval {k} ({16 * k} ms)" for k in intervals) + " |",
+                "|---|" + "---|" * len(intervals),
+                "| (arm) | " + " | ".join(f"`{arm_of[k]}`" if k in arm_of else "" for k in intervals) + " |"]
+        for method in dict.fromkeys(r["method"] for r in at):
+            cells = {r["decision_interval"]: r for r in at if r["method"] == method}
+            out.append(f"| {method} | " + " | ".join(
+                f"{_cell(cells[k]['collision'])} / {_cell(cells[k]['success'])} ({cells[k]['collision']['n']} seeds)"
+                if k in cells else "not run" for k in intervals) + " |")
+        out.append("")
+    return "\n".join(out)
+
+
+def figure(rows: list[dict[str, Any]], path: Path) -> None:
+    """Collision (top) and success (bottom) against the decision interval, a column per probability, a line per
+    agent with its 95% interval as error bars (each agent's points nudged sideways so the bars do not hide)."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    probs = sorted({r["adversary_prob"] for r in rows})
+    methods = list(dict.fromkeys(r["method"] for r in sorted(rows, key=lambda r: r["method"])))
+    intervals = sorted({r["decision_interval"] for r in rows})
+    fig, axes = plt.subplots(2, len(probs), figsize=(5 * len(probs), 7), squeeze=False, sharex=True,
+                             constrained_layout=True)
+    for column, prob in enumerate(probs):
+        for m, method in enumerate(methods):
+            mine = [r for r in rows if (r["adversary_prob"], r["method"]) == (prob, method)]
+            x = [r["decision_interval"] * 2 ** (0.06 * (m - (len(methods) - 1) / 2)) for r in mine]
+            for ax, metric in zip(axes[:, column], METRICS, strict=True):
+                mean = [r[metric]["mean"] for r in mine]
+                low = [r[metric]["mean"] - r[metric]["mean_low"] for r in mine]
+                high = [r[metric]["mean_high"] - r[metric]["mean"] for r in mine]
+                ax.errorbar(x, mean, yerr=[low, high], fmt="o-", capsize=3, label=method, color=f"C{m}")
+        for ax, metric in zip(axes[:, column], METRICS, strict=True):
+            ax.set_xscale("log", base=2)
+            ax.set_xticks(intervals, [f"{k}\n{16 * k} ms" for k in intervals])
+            ax.set(ylabel=f"{metric} % (validation)", title=f"{metric.capitalize()}, p = {prob:g}")
+            ax.grid(alpha=0.3)
+            ax.legend()
+        axes[-1, column].set_xlabel("decision interval (simulator steps)")
+    fig.suptitle("Mean over training seeds, 95% t interval")
+    save_figure_atomic(fig, path)
