@@ -214,3 +214,28 @@ def test_the_interval_axis_refuses_two_arms_at_one_interval_and_a_summary_withou
         intervals.axis_rows(summary, ["tuned", "other"])
     with pytest.raises(ValueError, match="none of the arms"):
         intervals.axis_rows(summary, ["missing"])
+
+
+def test_the_mean_q_ensemble_takes_the_action_most_of_its_members_value():
+    import torch
+
+    from advdrive.agents import DQNConfig, GreedyAgent, q_network
+    from advdrive.research.ensemble import MeanQAgent
+
+    cfg = DQNConfig(agent="primitive")
+
+    def member(best_action):  # a network that values one action 1.0 and the others 0.0, whatever it sees
+        net = q_network(cfg.obs_size, cfg.n_actions, hidden_sizes=())
+        with torch.no_grad():
+            net[0].weight.zero_()
+            net[0].bias.copy_(torch.eye(cfg.n_actions)[best_action])
+        return GreedyAgent(net, cfg)
+
+    ensemble = MeanQAgent.of([member(SWITCH_RIGHT), member(NO_ACTION), member(NO_ACTION)])
+    obs = np.random.default_rng(0).random((4, *cfg.scenario.grid_shape), dtype=np.float32)
+    np.testing.assert_allclose(ensemble.q_values(obs)[:, [NO_ACTION, SWITCH_RIGHT]], [[2 / 3, 1 / 3]] * 4, rtol=1e-6)
+    assert (ensemble(obs, {}) == NO_ACTION).all()  # all four envs, not a block per member
+    assert ensemble.name == "mean-Q of 3 primitive"
+    with pytest.raises(ValueError, match="share their config"):
+        MeanQAgent.of([member(NO_ACTION), GreedyAgent(q_network(cfg.obs_size, 5, hidden_sizes=()),
+                                                      DQNConfig(agent="ours-p1"))])
