@@ -239,3 +239,19 @@ def test_the_mean_q_ensemble_takes_the_action_most_of_its_members_value():
     with pytest.raises(ValueError, match="share their config"):
         MeanQAgent.of([member(NO_ACTION), GreedyAgent(q_network(cfg.obs_size, 5, hidden_sizes=()),
                                                       DQNConfig(agent="ours-p1"))])
+
+
+def test_the_trend_per_halving_of_the_interval_recovers_a_known_slope():
+    from advdrive.research import intervals
+
+    def row(interval, per_seed):
+        return {"decision_interval": interval, "collision": {"per_seed": per_seed}}
+
+    # 1 point more collision per halving, exactly: 8 -> 1.0, 4 -> 2.0, 2 -> 3.0, 1 -> 4.0, with a +-0.5 scatter
+    rows = [row(k, [c - 0.5, c, c + 0.5]) for k, c in ((8, 1.0), (4, 2.0), (2, 3.0), (1, 4.0))]
+    t = intervals.trend(rows, "collision")
+    assert t["per_halving"] == pytest.approx(1.0) and t["low"] < 1.0 < t["high"] and t["p"] < 1e-4
+    assert t["seeds"] == 12
+    flat = intervals.trend([row(k, [1.0, 2.0, 3.0]) for k in (8, 4)], "collision")
+    assert flat["per_halving"] == pytest.approx(0.0) and flat["p"] == pytest.approx(1.0)
+    assert intervals.trend([row(8, [1.0, 2.0, 3.0])], "collision") is None  # one interval: no slope

@@ -8,6 +8,9 @@ from __future__ import annotations
 from pathlib import Path
 from typing import Any
 
+import numpy as np
+import scipy.stats as st
+
 from ..agents.config import DQNConfig
 from ..files import save_figure_atomic
 
@@ -40,30 +43,53 @@ def axis_rows(summary: dict[str, Any], arms: list[str]) -> list[dict[str, Any]]:
     return sorted(rows, key=lambda r: (r["adversary_prob"], r["method"], r["decision_interval"]))
 
 
+def trend(rows: list[dict[str, Any]], metric: str) -> dict[str, Any] | None:
+    """The change of ``metric`` per halving of the decision interval: least squares of every seed's value on
+    -log2(interval), with its 95% t interval and two-sided p (the seeds of all arms are independent runs). None
+    with fewer than two intervals or three seeds."""
+    x = [-np.log2(r["decision_interval"]) for r in rows for _ in r[metric].get("per_seed", [])]
+    y = [v for r in rows for v in r[metric].get("per_seed", [])]
+    if len(set(x)) < 2 or len(y) < 3:
+        return None
+    fit = st.linregress(x, y)
+    half = fit.stderr * st.t.ppf(0.975, len(y) - 2)
+    return {"per_halving": float(fit.slope), "low": float(fit.slope - half), "high": float(fit.slope + half),
+            "p": float(fit.pvalue), "seeds": len(y), "test": "least squares on -log2(interval), t-test on the slope"}
+
+
+def _trend_cell(t: dict[str, Any] | None) -> str:
+    return "" if t is None else f"{t['per_halving']:+.2f} [{t['low']:+.2f}, {t['high']:+.2f}], p = {t['p']:.2g}"
+
+
 def _cell(stat: dict[str, Any]) -> str:
     return f"{stat['mean']:.1f} [{stat['mean_low']:.1f}, {stat['mean_high']:.1f}]"
 
 
 def markdown(rows: list[dict[str, Any]]) -> str:
     """A table per probability: a line per agent, a column per interval, collision / success % (mean over seeds
-    [95% t interval])."""
+    [95% t interval]), and each metric's change per halving of the interval (:func:`trend`)."""
     intervals = sorted({r["decision_interval"] for r in rows})
     out = ["# The decision interval as an axis (validation episodes)", "",
            "Collision % / success %: mean over training seeds [95% Student t interval]; the first line names "
-           "the ablation arm of each interval. Made by `scripts/interval_axis.py` from the learner ablation's summary.",
+           "the ablation arm of each interval. The last two columns: the change in points per halving of the "
+           "interval, least squares over every seed of every interval, [95% interval], p of its t-test (an arm "
+           "may differ from the others in more than its interval). Made by `scripts/interval_axis.py` from the "
+           "learner ablation's summary.",
            ""]
     for prob in sorted({r["adversary_prob"] for r in rows}):
         at = [r for r in rows if r["adversary_prob"] == prob]
         arm_of = {r["decision_interval"]: r["arm"] for r in at}
         out += [f"## p = {prob:g}", "",
-                "| agent | " + " | ".join(f"interval {k} ({16 * k} ms)" for k in intervals) + " |",
-                "|---|" + "---|" * len(intervals),
-                "| (arm) | " + " | ".join(f"`{arm_of[k]}`" if k in arm_of else "" for k in intervals) + " |"]
+                "| agent | " + " | ".join(f"interval {k} ({16 * k} ms)" for k in intervals)
+                + " | collision per halving | success per halving |",
+                "|---|" + "---|" * (len(intervals) + 2),
+                "| (arm) | " + " | ".join(f"`{arm_of[k]}`" if k in arm_of else "" for k in intervals) + " | | |"]
         for method in dict.fromkeys(r["method"] for r in at):
             cells = {r["decision_interval"]: r for r in at if r["method"] == method}
             out.append(f"| {method} | " + " | ".join(
                 f"{_cell(cells[k]['collision'])} / {_cell(cells[k]['success'])} ({cells[k]['collision']['n']} seeds)"
-                if k in cells else "not run" for k in intervals) + " |")
+                if k in cells else "not run" for k in intervals)
+                + "".join(f" | {_trend_cell(trend(list(cells.values()), m))}" for m in METRICS) + " |")
         out.append("")
     return "\n".join(out)
 
