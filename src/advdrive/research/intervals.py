@@ -13,6 +13,7 @@ import scipy.stats as st
 
 from ..agents.config import DQNConfig
 from ..files import save_figure_atomic
+from ..stats import CONFIDENCE, format_mean
 
 METRICS = ("collision", "success")
 
@@ -52,17 +53,17 @@ def trend(rows: list[dict[str, Any]], metric: str) -> dict[str, Any] | None:
     if len(set(x)) < 2 or len(y) < 3:
         return None
     fit = st.linregress(x, y)
-    half = fit.stderr * st.t.ppf(0.975, len(y) - 2)
+    half = fit.stderr * st.t.ppf(0.5 + CONFIDENCE / 2, len(y) - 2)
     return {"per_halving": float(fit.slope), "low": float(fit.slope - half), "high": float(fit.slope + half),
             "p": float(fit.pvalue), "seeds": len(y), "test": "least squares on -log2(interval), t-test on the slope"}
 
 
+def _cell(row: dict[str, Any]) -> str:
+    return f"{format_mean(row['collision'])} / {format_mean(row['success'])} ({row['collision']['n']} seeds)"
+
+
 def _trend_cell(t: dict[str, Any] | None) -> str:
     return "" if t is None else f"{t['per_halving']:+.2f} [{t['low']:+.2f}, {t['high']:+.2f}], p = {t['p']:.2g}"
-
-
-def _cell(stat: dict[str, Any]) -> str:
-    return f"{stat['mean']:.1f} [{stat['mean_low']:.1f}, {stat['mean_high']:.1f}]"
 
 
 def markdown(rows: list[dict[str, Any]]) -> str:
@@ -87,8 +88,7 @@ def markdown(rows: list[dict[str, Any]]) -> str:
         for method in dict.fromkeys(r["method"] for r in at):
             cells = {r["decision_interval"]: r for r in at if r["method"] == method}
             out.append(f"| {method} | " + " | ".join(
-                f"{_cell(cells[k]['collision'])} / {_cell(cells[k]['success'])} ({cells[k]['collision']['n']} seeds)"
-                if k in cells else "not run" for k in intervals)
+                _cell(cells[k]) if k in cells else "not run" for k in intervals)
                 + "".join(f" | {_trend_cell(trend(list(cells.values()), m))}" for m in METRICS) + " |")
         out.append("")
     return "\n".join(out)
@@ -113,8 +113,11 @@ def figure(rows: list[dict[str, Any]], path: Path) -> None:
             x = [r["decision_interval"] * 2 ** (0.06 * (m - (len(methods) - 1) / 2)) for r in mine]
             for ax, metric in zip(axes[:, column], METRICS, strict=True):
                 mean = [r[metric]["mean"] for r in mine]
-                low = [r[metric]["mean"] - r[metric]["mean_low"] for r in mine]
-                high = [r[metric]["mean_high"] - r[metric]["mean"] for r in mine]
+                # one seed has no interval (None): a point without a bar
+                low = [r[metric]["mean"] - (r[metric]["mean_low"] if r[metric]["mean_low"] is not None
+                                            else r[metric]["mean"]) for r in mine]
+                high = [(r[metric]["mean_high"] if r[metric]["mean_high"] is not None else r[metric]["mean"])
+                        - r[metric]["mean"] for r in mine]
                 ax.errorbar(x, mean, yerr=[low, high], fmt="o-", capsize=3, label=method, color=f"C{m}")
         for ax, metric in zip(axes[:, column], METRICS, strict=True):
             ax.set_xscale("log", base=2)
