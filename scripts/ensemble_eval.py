@@ -51,9 +51,7 @@ def main() -> None:
 
 
 def _outcomes(result) -> dict:
-    outcomes = result.per_episode["outcome"]
-    return {"policy": result.policy, **{m: 100.0 * sum(o == m for o in outcomes) / len(outcomes)
-                                        for m in ("collision", "success", "safety", "timeout")}}
+    return {"policy": result.policy, **{m: 100.0 * rate.rate for m, rate in result.rates.items()}}
 
 
 if __name__ == "__main__":

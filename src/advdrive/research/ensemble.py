@@ -19,10 +19,6 @@ class MeanQAgent(GreedyAgent):
         return cls(stacked.q_nets, stacked.cfg, names=[f"mean-Q of {len(agents)} {stacked.name}"],
                    run_dirs=stacked.run_dirs)  # a test read is noted in every member's ledger
 
-    @property
-    def name(self) -> str:
-        return self.names[0]
-
     def q_values(self, obs: np.ndarray) -> np.ndarray:
         flat = np.ascontiguousarray(obs, dtype=np.float32).reshape(1, len(obs), -1)
         every = np.broadcast_to(flat, (len(self.q_nets), *flat.shape[1:])).copy()
