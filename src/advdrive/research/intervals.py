@@ -103,7 +103,7 @@ def figure(rows: list[dict[str, Any]], path: Path) -> None:
     import matplotlib.pyplot as plt
 
     probs = sorted({r["adversary_prob"] for r in rows})
-    methods = list(dict.fromkeys(r["method"] for r in sorted(rows, key=lambda r: r["method"])))
+    methods = sorted({r["method"] for r in rows})
     intervals = sorted({r["decision_interval"] for r in rows})
     fig, axes = plt.subplots(2, len(probs), figsize=(5 * len(probs), 7), squeeze=False, sharex=True,
                              constrained_layout=True)
