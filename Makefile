@@ -11,6 +11,7 @@ $(STAMP): pyproject.toml constraints.txt
 	$(PYTHON) -m venv $(VENV)
 	$(BIN)/python -m pip install -q --upgrade pip
 	$(BIN)/python -m pip install -q -e '.[test]' -c constraints.txt
+	$(BIN)/python -m advdrive.warmup  # numba's kernels, compiled once here, not by every process at its first step
 	touch $(STAMP)
 
 run: $(STAMP)

@@ -17,9 +17,20 @@ SHORT = ScenarioConfig(max_steps=400)  # an untrained agent may dawdle: cap its 
 @pytest.fixture(scope="module")
 def tiny(tmp_path_factory):
     out = tmp_path_factory.mktemp("results")
-    table = reproduce(budget=Budget("tiny", 100, 20), out_dir=out, runs_dir=out / "runs", workers=1, scenario=SHORT,
+    # two workers: the jobs go through the sweep's pool of spawned processes
+    table = reproduce(budget=Budget("tiny", 100, 20), out_dir=out, runs_dir=out / "runs", workers=2, scenario=SHORT,
                       progress=False)
     return out, table
+
+
+def test_the_pool_trains_each_job_as_a_plain_call_does_and_files_its_result(tiny, tmp_path):
+    from advdrive.agents import DQNConfig, read_log, train
+
+    out, _ = tiny
+    runs = out / "runs" / "tiny"
+    assert len([p for p in runs.rglob("*.json") if "results" in p.parts]) == 3 + 3  # a result per job: reruns skip
+    train(DQNConfig(agent="primitive", seed=0, episodes=100, scenario=SHORT), tmp_path / "alone", progress=False)
+    assert read_log(runs / "primitive-seed0") == read_log(tmp_path / "alone")
 
 
 def test_table1_files_hold_every_method_beside_the_paper(tiny):

@@ -40,12 +40,17 @@ def test_a_seed_past_the_splits_is_refused_by_name_before_any_work():
 def test_p3s_episodes_are_the_same_on_1_64_and_1000_envs():
     """Episode i runs from seed + i wherever it runs: a result does not depend on num_envs (issue 18)."""
     config = ScenarioConfig(max_steps=50, adversary_lane_change_prob=0.05)  # short episodes, often cut short
-    results = [run_episodes(planner_policy("p3", config), 1000, seed=seeds.TEST.base, num_envs=n, config=config,
-                            progress=False) for n in (1, 64, 1000)]
-    first = results[0].per_episode
-    assert first["seed"] == list(seeds.TEST.episode_seeds(1000))
-    assert all(r.per_episode == first for r in results[1:])
-    assert len(set(first["length"])) > 10 and len(set(first["outcome"])) > 1  # real episodes, not all alike
+
+    def episodes(count, num_envs):
+        return run_episodes(planner_policy("p3", config), count, seed=seeds.TEST.base, num_envs=num_envs,
+                            config=config, progress=False).per_episode
+
+    batched = episodes(1000, 1000)
+    assert batched["seed"] == list(seeds.TEST.episode_seeds(1000))
+    assert episodes(1000, 64) == batched
+    # one env drives the episodes in turn, the slow way: its first 200 suffice to compare
+    assert episodes(200, 1) == {column: values[:200] for column, values in batched.items()}
+    assert len(set(batched["length"])) > 10 and len(set(batched["outcome"])) > 1  # real episodes, not all alike
 
 
 def test_every_method_meets_the_same_episodes():

@@ -16,13 +16,11 @@ from pathlib import Path
 import matplotlib.image
 import pytest
 
-from advdrive.agents import DQNConfig, read_log, train
+from advdrive.agents import read_log
 from advdrive.config import ScenarioConfig
-from advdrive.experiment import Budget
 from advdrive.stats import describe, iqm, mean_interval
 from advdrive.sweep import LocalBackend, make_backend, make_specs, run_group, run_sweep, write_summary
 from advdrive.sweep.cli import register
-from advdrive.sweep.reproduce import reproduce
 from advdrive.sweep.runner import failed_path, result_path, run_path
 
 # Tiny on purpose: untrained agents must not run 8,000-step episodes, and the buffer is small so that
@@ -239,19 +237,3 @@ def test_the_t_interval_hand_computed():
     assert mean_interval([2.0, 2.0, 2.0]) == (2.0, 2.0)
     d = describe([0.1, 0.2, 0.3, 0.4])
     assert (d["n"], d["mean"], d["iqm"]) == (4, pytest.approx(0.25), pytest.approx(0.25))
-
-
-# ---- reproduce uses the local backend ----------------------------------------------------------
-def test_reproduce_runs_its_jobs_through_the_sweep_on_the_local_pool(tmp_path):
-    budget = Budget("tiny", 20, 5)
-    reproduce(budget=budget, seeds=[0, 1], out_dir=tmp_path / "out", runs_dir=tmp_path / "runs", workers=2,
-              scenario=SHORT, progress=False)
-    evals = json.loads((tmp_path / "out" / "evaluations.json").read_text())
-    assert [len(evals[m]) for m in ("primitive", "ours-p1", "ours-p3", "p1", "p2", "p3")] == [2, 2, 2, 1, 1, 1]
-    assert all(len(r["per_episode"]["outcome"]) == 5 for rs in evals.values() for r in rs)
-    results = sorted(p.relative_to(tmp_path / "runs" / "tiny") for p in (tmp_path / "runs" / "tiny").rglob("*.json")
-                     if "results" in p.parts)
-    assert len(results) == 3 * 2 + 3  # a result file per job: a rerun skips them
-    train(DQNConfig(agent="primitive", seed=0, episodes=20, scenario=SHORT), tmp_path / "alone", progress=False)
-    alone = read_log(tmp_path / "alone")
-    assert read_log(tmp_path / "runs" / "tiny" / "primitive-seed0") == alone  # the pool trains as a plain call does

@@ -45,16 +45,19 @@ def _assert_same_run(a, b):
         assert torch.equal(wa[k], wb[k]), k
 
 
+# the third learns to crawl as its rate falls, and its episodes grow long: 24 of them carry the state to resume
 @pytest.mark.parametrize(("agent", "options"), [("primitive", {}), ("ours-p1", {}),
                                                  ("primitive", {"prioritized_replay": True, "n_step": 3,
-                                                                "lr_decay_steps": 3_000, "learning_rate_end": 1e-6})])
+                                                                "lr_decay_steps": 3_000, "learning_rate_end": 1e-6,
+                                                                "episodes": 24})])
 def test_killed_run_resumes_to_the_same_weights_and_log(tmp_path, agent, options):
-    cfg = DQNConfig(agent=agent, seed=3, **SMALL, **options)
+    options = {**SMALL, **options}
+    cfg = DQNConfig(agent=agent, seed=3, **options)
     train(cfg, tmp_path / "straight", progress=False)
 
     resumed = tmp_path / "resumed"
     _kill_part_way(f"from advdrive.agents import DQNConfig, train; "
-                   f"train(DQNConfig(agent={agent!r}, seed=3, **{SMALL!r}, **{options!r}), {str(resumed)!r}, "
+                   f"train(DQNConfig(agent={agent!r}, seed=3, **{options!r}), {str(resumed)!r}, "
                    "progress=False)", [resumed])
     killed_rows = len(read_log(resumed)) if (resumed / "episodes.csv").exists() else 0
     assert 0 < killed_rows < cfg.episodes, "the kill must land part way"
