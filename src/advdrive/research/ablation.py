@@ -11,7 +11,7 @@ from pathlib import Path
 
 import numpy as np
 
-from ..agents.config import PRESETS
+from ..agents.config import PRESETS, DQNConfig
 from ..config import ScenarioConfig
 from ..stats import PERCENT, compare_learners, compare_over_seeds, describe, format_mean, shared_episodes
 
@@ -159,7 +159,7 @@ def summarise(runs: Path, arms: list[str]) -> dict:
             if spec.get("split") != "validation":
                 continue
             by_cell.setdefault((spec["method"], spec["adversary_prob"]), []).append(result)
-        interval = ARMS[arm].get("decision_interval", 1)
+        interval = ARMS[arm].get("decision_interval", DQNConfig().decision_interval)
         for (method, prob), results in sorted(by_cell.items()):
             ev = [r["evaluation"] for r in sorted(results, key=lambda r: r["spec"]["seed"])]
             row = {"arm": arm, "hp": ARMS[arm], "method": method, "adversary_prob": prob, "seeds": len(ev),
