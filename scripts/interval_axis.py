@@ -5,7 +5,8 @@ adversary probability, collision and success on the validation episodes, from th
         [--arms tuned_i1_nstep24_gamma9987_slow_al_eps8_lr,tuned_i2_nstep12_gamma9975,...] \
         [--out results/learner19/interval-axis.png]
 
-writes the figure and a table beside it (``.md``).
+writes the figure and a table beside it (``.md``), with the agents against each other at each interval from the arms'
+results in ``--runs``.
 """
 
 from __future__ import annotations
@@ -16,7 +17,7 @@ from pathlib import Path
 
 from advdrive.files import write_text_atomic
 from advdrive.research.ablation import ARMS as KNOWN
-from advdrive.research.intervals import axis_rows, figure, markdown
+from advdrive.research.intervals import agents_compared, axis_rows, comparisons_markdown, figure, markdown
 
 ARMS = "tuned_i1_nstep24_gamma9987_slow_al_eps8_lr,tuned_i2_nstep12_gamma9975,tuned_i4_nstep6_gamma9950,tuned"
 
@@ -26,6 +27,7 @@ def main() -> None:
     parser.add_argument("--summary", default="results/learner19/summary.json")
     parser.add_argument("--arms", default=ARMS, help="comma-separated, one arm per decision interval")
     parser.add_argument("--out", default="results/learner19/interval-axis.png")
+    parser.add_argument("--runs", default="runs/learner19", help="the ablation's runs, for the agents' comparisons")
     args = parser.parse_args()
     arms = [a for a in args.arms.split(",") if a]
     unknown = sorted(set(arms) - set(KNOWN))
@@ -37,7 +39,8 @@ def main() -> None:
         raise SystemExit(str(err)) from None
     out = Path(args.out)
     figure(rows, out)
-    write_text_atomic(out.with_suffix(".md"), markdown(rows))
+    compared = agents_compared(Path(args.runs), rows)
+    write_text_atomic(out.with_suffix(".md"), markdown(rows) + "\n" + comparisons_markdown(compared))
     print(f"{len(rows)} cells -> {out}, {out.with_suffix('.md')}")
 
 

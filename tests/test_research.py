@@ -255,3 +255,37 @@ def test_the_trend_per_halving_of_the_interval_recovers_a_known_slope():
     flat = intervals.trend([row(k, [1.0, 2.0, 3.0]) for k in (8, 4)], "collision")
     assert flat["per_halving"] == pytest.approx(0.0) and flat["p"] == pytest.approx(1.0)
     assert intervals.trend([row(8, [1.0, 2.0, 3.0])], "collision") is None  # one interval: no slope
+
+
+def _validation_result(runs, arm, method, seed, outcome, episode_seeds):
+    rates = {o: {"rate": outcome.count(o) / len(outcome)} for o in ablation.METRICS}
+    result = {"spec": {"method": method, "adversary_prob": 0.0, "split": "validation", "train_episodes": 9,
+                       "seed": seed},
+              "evaluation": {"rates": rates, "mean_length_steps": 80.0,
+                             "per_episode": {"seed": list(episode_seeds), "outcome": outcome}}}
+    path = runs / arm / "results" / method / "p0" / f"seed{seed}.json"
+    path.parent.mkdir(parents=True, exist_ok=True)
+    path.write_text(json.dumps(result))
+
+
+def test_agents_at_one_interval_are_compared_on_their_shared_episodes_and_only_there(tmp_path):
+    from advdrive.research import intervals
+
+    episodes = range(2_000_000, 2_000_010)
+    # ours-p1 seed s collides on episodes [0, s + 1) of ten, primitive on [0, s + 4): nested, so only primitive
+    # collides alone, 3 episodes per seed; ours-p3 met other episodes and is left out of its pairs
+    for seed in range(3):
+        for method, c in (("ours-p1", seed + 1), ("primitive", seed + 4)):
+            _validation_result(tmp_path, "tuned", method, seed, ["collision"] * c + ["success"] * (10 - c), episodes)
+        _validation_result(tmp_path, "tuned", "ours-p3", seed, ["success"] * 10, range(10))
+    summary = ablation.summarise(tmp_path, ["tuned"])
+    rows = intervals.axis_rows(summary, ["tuned"])
+    (compared,) = intervals.agents_compared(tmp_path, rows)
+    assert (compared["first"], compared["second"], compared["decision_interval"]) == ("ours-p1", "primitive", 8)
+    collision = compared["collision"]
+    # Welch over seeds: 10, 20, 30 against 40, 50, 60 %: t = 30 / sqrt(100 / 3 + 100 / 3) = 3.67 on 4 df
+    assert collision["difference"] == pytest.approx(-30.0) and collision["p"] == pytest.approx(0.0213, abs=1e-4)
+    assert (collision["mcnemar"]["only_a"], collision["mcnemar"]["only_b"]) == (0, 9)
+    assert compared["success"]["difference"] == pytest.approx(+30.0)
+    table = intervals.comparisons_markdown([compared])
+    assert "| 0 | 8 (128 ms) | ours-p1 - primitive | -30.0 [" in table

@@ -147,18 +147,23 @@ def arm_options(arm: str) -> dict:
     return {"dqn": hp, "scenario": ScenarioConfig(**hp.pop("scenario", {}))}
 
 
+def validation_results(runs: Path, arm: str) -> dict[tuple[str, float], list[dict]]:
+    """The finished validation jobs of ``arm`` by (method, probability), each cell's results in file order."""
+    by_cell: dict = {}
+    for path in sorted((runs / arm / "results").rglob("*.json")):
+        result = json.loads(path.read_text())
+        spec = result["spec"]
+        if spec.get("split") == "validation":
+            by_cell.setdefault((spec["method"], spec["adversary_prob"]), []).append(result)
+    return by_cell
+
+
 def summarise(runs: Path, arms: list[str]) -> dict:
     """Every finished job of every arm so far (all probabilities run, whichever call ran them); each
     arm against its reference (:func:`with_comparisons`)."""
     rows, outcomes = [], {}
     for arm in arms:
-        by_cell: dict = {}
-        for path in sorted((runs / arm / "results").rglob("*.json")):
-            result = json.loads(path.read_text())
-            spec = result["spec"]
-            if spec.get("split") != "validation":
-                continue
-            by_cell.setdefault((spec["method"], spec["adversary_prob"]), []).append(result)
+        by_cell = validation_results(runs, arm)
         interval = ARMS[arm].get("decision_interval", DQNConfig().decision_interval)
         for (method, prob), results in sorted(by_cell.items()):
             ev = [r["evaluation"] for r in sorted(results, key=lambda r: r["spec"]["seed"])]

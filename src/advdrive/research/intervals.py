@@ -1,6 +1,7 @@
 """The decision interval as an axis (issue 19, item 2): for each agent and adversary probability, collision
 and success of one learner ablation arm per decision interval, read from the ablation's ``summary.json``
-(``scripts/learner_ablation.py``). It trains and tests nothing; a cell not run yet is left out.
+(``scripts/learner_ablation.py``), and the agents against each other at each interval, from the arms' results on
+the same validation episodes. It trains and tests nothing; a cell not run yet is left out.
 """
 
 from __future__ import annotations
@@ -13,9 +14,11 @@ import scipy.stats as st
 
 from ..agents.config import DQNConfig
 from ..files import save_figure_atomic
-from ..stats import CONFIDENCE, format_mean
+from ..stats import CONFIDENCE, compare_learners, format_mean, shared_episodes
+from .ablation import validation_results
 
 METRICS = ("collision", "success")
+PAIRS = (("ours-p1", "primitive"), ("ours-p3", "primitive"), ("ours-p1", "ours-p3"))
 
 
 def interval_of(row: dict[str, Any]) -> int:
@@ -56,6 +59,44 @@ def trend(rows: list[dict[str, Any]], metric: str) -> dict[str, Any] | None:
     half = fit.stderr * st.t.ppf(0.5 + CONFIDENCE / 2, len(y) - 2)
     return {"per_halving": float(fit.slope), "low": float(fit.slope - half), "high": float(fit.slope + half),
             "p": float(fit.pvalue), "seeds": len(y), "test": "least squares on -log2(interval), t-test on the slope"}
+
+
+def agents_compared(runs: Path, rows: list[dict[str, Any]]) -> list[dict[str, Any]]:
+    """Each pair of :data:`PAIRS` at each interval and probability of ``rows``, from the arm's results in
+    ``runs``: collision and success of the first minus the second (:func:`compare_learners`: Welch over the
+    training seeds, exact McNemar over the shared episodes). A pair whose episodes are not shared is left out."""
+    out = []
+    for arm, interval, prob in sorted({(r["arm"], r["decision_interval"], r["adversary_prob"]) for r in rows},
+                                      key=lambda c: (c[2], c[1])):
+        results = validation_results(runs, arm)
+        for a, b in PAIRS:
+            evaluations = [[r["evaluation"] for r in sorted(results.get((m, prob), []), key=_seed)] for m in (a, b)]
+            if not all(evaluations) or not shared_episodes(evaluations[0] + evaluations[1]):
+                continue
+            out.append({"adversary_prob": prob, "decision_interval": interval, "arm": arm, "first": a, "second": b,
+                        **{m: compare_learners(*[[np.array(e["per_episode"]["outcome"]) == m for e in ev]
+                                                 for ev in evaluations]) for m in METRICS}})
+    return out
+
+
+def _seed(result: dict[str, Any]) -> int:
+    return result["spec"]["seed"]
+
+
+def _difference(test: dict[str, Any]) -> str:
+    mcnemar = f"; McNemar p = {test['mcnemar']['p']:.2g}" if "mcnemar" in test else ""
+    return f"{test['difference']:+.1f} [{test['low']:+.1f}, {test['high']:+.1f}], p = {test['p']:.2g}{mcnemar}"
+
+
+def comparisons_markdown(comparisons: list[dict[str, Any]]) -> str:
+    lines = ["## The agents against each other at each interval", "",
+             "First minus second, in points, on the same validation episodes: Welch's t-test over the training seeds "
+             "[95% interval], p; the exact McNemar test over the shared episodes beside it (about these models).", "",
+             "| p | interval | first - second | collision | success |", "|---|---|---|---|---|"]
+    lines += [f"| {c['adversary_prob']:g} | {c['decision_interval']} ({16 * c['decision_interval']} ms) | "
+              f"{c['first']} - {c['second']} | {_difference(c['collision'])} | {_difference(c['success'])} |"
+              for c in comparisons]
+    return "\n".join(lines + [""])
 
 
 def _cell(row: dict[str, Any]) -> str:
