@@ -239,6 +239,66 @@ def test_n_step_returns_stop_at_the_end_of_an_episode_and_at_the_newest_transiti
     np.testing.assert_array_equal(one[2], rows + 1)
 
 
+def _the_short_episode_buffer():
+    """One env: rewards 1, 2, 3 (the episode ends after the 3rd), the autoreset row, then 10, 20 (the newest);
+    each next observation is its step number, so a bootstrap row's observation says which it is."""
+    buf = ReplayBuffer(100, 1, obs_size=1)
+    buf.start(np.zeros((1, 1), np.float32))
+    for t, (r, done, valid) in enumerate([(1, 0, 1), (2, 0, 1), (3, 1, 1), (0, 0, 0), (10, 0, 1), (20, 0, 1)]):
+        buf.add(np.zeros(1), np.array([r], np.float32), np.array([bool(done)]), np.array([bool(valid)]),
+                np.full((1, 1), t + 1, np.float32))
+    return buf
+
+
+def test_the_returns_of_every_step_end_in_the_n_step_return_and_repeat_once_stopped():
+    buf = _the_short_episode_buffer()
+    rows, envs = np.array([0, 1, 4, 5]), np.zeros(4, dtype=np.int64)
+    total, ended, last, discount = buf.n_step(rows, envs, 3, 0.5, every_step=True)
+    np.testing.assert_allclose(total[0], [1, 1 + 0.5 * 2, 1 + 0.5 * 2 + 0.25 * 3])
+    np.testing.assert_allclose(total[1], [2, 2 + 0.5 * 3, 2 + 0.5 * 3])  # ended at its 2nd step: repeats
+    np.testing.assert_allclose(total[3], [20, 20, 20])  # the newest transition: nothing after it yet
+    np.testing.assert_array_equal(ended[1], [False, True, True])
+    np.testing.assert_array_equal(last[0], [1, 2, 3])
+    np.testing.assert_allclose(discount[2], [0.5, 0.25, 0.25])
+    plain = buf.n_step(rows, envs, 3, 0.5)
+    for every, final in zip((total, ended, last, discount), plain, strict=True):
+        np.testing.assert_array_equal(every[:, -1], final)
+
+
+def test_the_lambda_return_mixes_the_step_returns_and_spans_one_to_n_steps():
+    from advdrive.agents.update import lambda_mixture
+
+    returns = torch.tensor([[[1.0, 2.0, 4.0]]])
+    assert lambda_mixture(returns, 0.0).item() == 1.0  # lambda 0: the one-step return
+    assert lambda_mixture(returns, 1.0).item() == 4.0  # lambda 1: the n-step return
+    assert lambda_mixture(returns, 0.5).item() == pytest.approx(0.5 * 1 + 0.25 * 2 + 0.25 * 4)
+    # in a TD target: Q = (3, 5) everywhere, gamma 0.5, on the buffer above; transition 0's step returns
+    # are 1 + 0.5 * 5, 2 + 0.25 * 5 and 2.75 (its episode ends at the 3rd step: no bootstrap); transition 1's
+    # are 2 + 0.5 * 5, then 3.5 twice (it ends at its 2nd)
+    buf = _the_short_episode_buffer()
+    rows, envs = np.array([0, 1]), np.zeros(2, dtype=np.int64)
+    total, ended, last, discount = buf.n_step(rows, envs, 3, 0.5, every_step=True)
+    batch = {"rewards": torch.tensor(total[None], dtype=torch.float32),
+             "dones": torch.tensor(ended[None], dtype=torch.float32),
+             "discounts": torch.tensor(discount[None], dtype=torch.float32),
+             "next_obs": torch.tensor(buf.obs[last, envs[:, None]][None])}
+    target = _two_action_target(3.0, 5.0)
+    y = td_targets(target, batch, 0.5, return_lambda=0.5)[0]
+    torch.testing.assert_close(y, torch.tensor([0.5 * 3.5 + 0.25 * 3.25 + 0.25 * 2.75, 0.5 * 4.5 + 0.5 * 3.5]))
+    one_step = {k: v[:, :, 0] for k, v in batch.items()}
+    torch.testing.assert_close(td_targets(target, batch, 0.5, return_lambda=0.0), td_targets(target, one_step, 0.5))
+
+
+def test_lambda_returns_train_other_weights_than_the_n_step_return_and_need_n_step(tmp_path):
+    with pytest.raises(ValueError, match="return_lambda.*n_step > 1.*n_step=1"):
+        DQNConfig(agent="primitive", return_lambda=0.9)
+    small = dict(agent="primitive", seed=2, episodes=8, n_step=4, buffer_size=2_000, learning_starts=50, num_envs=2)
+    train(DQNConfig(**small, return_lambda=0.8), tmp_path / "lambda", progress=False)
+    train(DQNConfig(**small), tmp_path / "n_step", progress=False)
+    mixed, plain = (load_model(tmp_path / d)[0].state_dict() for d in ("lambda", "n_step"))
+    assert not all(torch.equal(mixed[k], plain[k]) for k in plain)  # the every-step targets reached the update
+
+
 def test_double_dqn_values_the_online_choice_with_the_target_network():
     online, target = q_network(1, 2, hidden_sizes=()), q_network(1, 2, hidden_sizes=())
     with torch.no_grad():

@@ -78,6 +78,9 @@ class DQNConfig:
     target_polyak: float = setting(0.0, 0.0, 1.0, "tau of target <- tau * online + (1 - tau) * target per update; "
                                                   "0: hard copies")
     n_step: int = setting(1, 1, 100, "Sutton 1988, Hessel et al. 2018: n-step returns from the replay buffer")
+    return_lambda: float = setting(1.0, 0.0, 1.0, "Peng and Williams 1996: the target mixes the 1- to n_step-step "
+                                                  "returns, weights (1 - lambda) lambda^(k-1), the rest on the "
+                                                  "n_step-step one; 1: the n_step return alone")
     decision_interval: int = setting(1, 1, 100, "simulator steps per decision (action repeat; an option asks its "
                                                 "planner each step)")
     prioritized_replay: bool = setting(False, doc="Schaul et al. 2016: replay in proportion to |TD error| ** alpha")
@@ -106,6 +109,10 @@ class DQNConfig:
             require(not self.double_dqn and self.advantage_alpha == 0, "DQNConfig.munchausen_alpha",
                     "replaces the max of the TD target: use it without double_dqn and advantage_alpha, got "
                     f"double_dqn={self.double_dqn}, advantage_alpha={self.advantage_alpha}")
+        if self.return_lambda < 1:
+            require(self.n_step > 1 and self.munchausen_alpha == 0, "DQNConfig.return_lambda",
+                    "mixes the returns of 1 to n_step steps: set n_step > 1, without munchausen_alpha, got "
+                    f"n_step={self.n_step}, munchausen_alpha={self.munchausen_alpha}")
         if self.snapshot_average > 0:
             require(self.snapshot_every > 0, "DQNConfig.snapshot_average",
                     f"averages the weights that snapshots are taken of: set snapshot_every > 0 too, got "

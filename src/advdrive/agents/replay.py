@@ -99,10 +99,12 @@ class ReplayBuffer:
         self.priorities.set(rows * self.obs.shape[1] + envs, priority)
         self.priorities.max_priority = max(self.priorities.max_priority, float(priority.max()))
 
-    def n_step(self, rows: np.ndarray, envs: np.ndarray, n: int, gamma: float):
+    def n_step(self, rows: np.ndarray, envs: np.ndarray, n: int, gamma: float, every_step: bool = False):
         """Returns of up to ``n`` steps from transitions (rows, envs): (discounted reward sum, ended,
         row of the observation to bootstrap from, its discount gamma^k). A return stops early at the
-        end of an episode (no bootstrap) or where the buffer has no next transition yet."""
+        end of an episode (no bootstrap) or where the buffer has no next transition yet. With
+        ``every_step`` each is (B, n), the returns of 1 to n steps (a stopped return repeats its last)."""
+        steps = []
         total = np.zeros(len(rows))
         discount = np.ones(len(rows))
         ended = np.zeros(len(rows), dtype=bool)
@@ -117,24 +119,29 @@ class ReplayBuffer:
             alive &= ~done
             if i < n - 1:
                 alive &= self.valid[cur, envs]
+            if every_step:
+                steps.append((total.copy(), ended.copy(), cur.copy(), discount.copy()))
+        if every_step:
+            return tuple(np.stack(column, axis=1) for column in zip(*steps, strict=True))
         return total, ended, cur, discount
 
     def sample(self, batch_size: int, rng: np.random.Generator, n_step: int = 1, gamma: float = 0.99,
-               beta: float | None = None) -> dict[str, np.ndarray]:
+               beta: float | None = None, every_step: bool = False) -> dict[str, np.ndarray]:
         """The one sampler: ``batch_size`` transitions as arrays ``obs``, ``actions``, ``rewards``
         (n-step returns), ``dones`` (the return ended its episode), ``next_obs`` (the observation to
         bootstrap from); with ``n_step`` > 1 also ``discounts`` (each return's gamma^k, where the
         one-step target uses gamma itself). With ``beta`` (a prioritised buffer) the draw follows the
         priorities, and ``weights``, ``rows`` and ``envs`` say how to weigh each transition and where
-        its new priority goes."""
+        its new priority goes. With ``every_step`` (lambda-returns) the returns of 1 to ``n_step`` steps
+        side by side: ``rewards``, ``dones``, ``discounts`` (B, n_step) and ``next_obs`` (B, n_step, obs)."""
         if beta is None:
             rows, envs = self.draw_uniform(batch_size, rng)
         else:
             rows, envs, weights = self.draw_prioritized(batch_size, rng, beta)
-        total, ended, last, discount = self.n_step(rows, envs, n_step, gamma)
+        total, ended, last, discount = self.n_step(rows, envs, n_step, gamma, every_step)
         batch = {"obs": self.obs[rows, envs], "actions": self.actions[rows, envs],
                  "rewards": total.astype(np.float32), "dones": ended.astype(np.float32),
-                 "next_obs": self.obs[last, envs]}
+                 "next_obs": self.obs[last, envs[:, None] if every_step else envs]}
         if n_step > 1:
             batch["discounts"] = discount.astype(np.float32)
         if beta is not None:
@@ -164,10 +171,10 @@ class ReplayBuffer:
 
 def sample_stacked(replays: Sequence[ReplayBuffer], rngs: Sequence[np.random.Generator], batch_size: int,
                    n_step: int = 1, gamma: float = 0.99,
-                   betas: Sequence[float] | None = None) -> dict[str, torch.Tensor]:
+                   betas: Sequence[float] | None = None, every_step: bool = False) -> dict[str, torch.Tensor]:
     """One :meth:`ReplayBuffer.sample` per learner, each from its own buffer with its own generator,
     stacked as (K, B, ...) tensors."""
     betas = [None] * len(replays) if betas is None else betas
-    batches = [replay.sample(batch_size, rng, n_step, gamma, beta)
+    batches = [replay.sample(batch_size, rng, n_step, gamma, beta, every_step)
                for replay, rng, beta in zip(replays, rngs, betas, strict=True)]
     return {name: torch.from_numpy(np.stack([b[name] for b in batches])) for name in batches[0]}

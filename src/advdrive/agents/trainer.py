@@ -181,13 +181,14 @@ class Trainer:
         learners = self.learners
         betas = [priority_beta_at(len(learner.log), cfg) for learner in learners] if cfg.prioritized_replay else None
         batch = sample_stacked([learner.replay for learner in learners], [learner.rng for learner in learners],
-                               cfg.batch_size, cfg.n_step, cfg.gamma, betas)
+                               cfg.batch_size, cfg.n_step, cfg.gamma, betas, every_step=cfg.return_lambda < 1)
         if cfg.lr_decay_steps > 0:
             for group in self.optimizer.param_groups:
                 group["lr"] = learning_rate_at(self.vector_steps * cfg.num_envs, cfg)
         _, td_abs = dqn_update(self.online, self.target, self.optimizer, batch, cfg.gamma, cfg.max_grad_norm,
                                cfg.double_dqn, cfg.advantage_alpha,
-                               (cfg.munchausen_alpha, cfg.munchausen_tau) if cfg.munchausen_alpha > 0 else None)
+                               (cfg.munchausen_alpha, cfg.munchausen_tau) if cfg.munchausen_alpha > 0 else None,
+                               cfg.return_lambda)
         if betas is not None:
             for k, learner in enumerate(self.learners):
                 learner.replay.update_priorities(batch["rows"][k].numpy(), batch["envs"][k].numpy(),

@@ -35,18 +35,38 @@ def learning_rate_at(env_steps: int, cfg: DQNConfig) -> float:
 
 
 def td_targets(target: StackedQ, batch: dict[str, torch.Tensor], gamma: float,
-               online: StackedQ | None = None) -> torch.Tensor:
+               online: StackedQ | None = None, return_lambda: float = 1.0) -> torch.Tensor:
     """r + gamma * max_a' Q_target(s', a'), with no bootstrap past the end of an episode; (K, B).
     With ``online`` (Double DQN) a' is the online network's choice, valued by the target network;
-    a batch with ``discounts`` (n-step returns) bootstraps with those instead of gamma."""
+    a batch with ``discounts`` (n-step returns) bootstraps with those instead of gamma. A batch with the
+    returns of 1 to n steps side by side (``every_step``) gives their lambda-mixture (:func:`lambda_mixture`)."""
     with torch.no_grad():
-        next_q_all = target(batch["next_obs"])
+        next_q_all = _values(target, batch["next_obs"])
         if online is None:
-            next_q = next_q_all.max(dim=2).values
+            next_q = next_q_all.max(dim=-1).values
         else:
-            chosen = online(batch["next_obs"]).argmax(dim=2, keepdim=True)
-            next_q = next_q_all.gather(2, chosen).squeeze(2)
-    return bootstrapped(batch, gamma, next_q)
+            chosen = _values(online, batch["next_obs"]).argmax(dim=-1, keepdim=True)
+            next_q = next_q_all.gather(-1, chosen).squeeze(-1)
+    y = bootstrapped(batch, gamma, next_q)
+    return lambda_mixture(y, return_lambda) if y.dim() == 3 else y
+
+
+def _values(net: StackedQ, obs: torch.Tensor) -> torch.Tensor:
+    """(K, B, inputs) -> (K, B, actions), and (K, B, n, inputs) -> (K, B, n, actions) in one pass."""
+    if obs.dim() == 3:
+        return net(obs)
+    k, b, n = obs.shape[:3]
+    return net(obs.reshape(k, b * n, -1)).reshape(k, b, n, -1)
+
+
+def lambda_mixture(returns: torch.Tensor, lam: float) -> torch.Tensor:
+    """(K, B, n) bootstrapped returns of 1 to n steps -> (K, B): the truncated lambda-return (Peng and Williams
+    1996; Sutton and Barto 2018, 12.1), sum over k < n of (1 - lam) lam^(k-1) G_k, plus lam^(n-1) G_n. Past an
+    episode's end every G_k is its full return, so the weights still sum to 1."""
+    n = returns.shape[-1]
+    weights = (1.0 - lam) * lam ** torch.arange(n, dtype=returns.dtype)
+    weights[-1] = lam ** (n - 1)
+    return (returns * weights).sum(dim=-1)
 
 
 def bootstrapped(batch: dict[str, torch.Tensor], gamma: float, next_value: torch.Tensor,
@@ -83,11 +103,13 @@ def munchausen_targets(target: StackedQ, batch: dict[str, torch.Tensor], gamma: 
 def dqn_update(online: StackedQ, target: StackedQ, optimizer: torch.optim.Optimizer,
                batch: dict[str, torch.Tensor], gamma: float, max_grad_norm: float,
                double: bool = False, advantage_alpha: float = 0.0,
-               munchausen: tuple[float, float] | None = None) -> tuple[torch.Tensor, torch.Tensor]:
+               munchausen: tuple[float, float] | None = None,
+               return_lambda: float = 1.0) -> tuple[torch.Tensor, torch.Tensor]:
     """One gradient step of every learner on the Huber loss between Q(s, a) and its TD target
     (each transition weighed by ``batch["weights"]`` when the batch has them: prioritised replay;
     with ``advantage_alpha``, the advantage-learning target: :func:`advantage_gap`; with ``munchausen``
-    = (alpha, tau), the Munchausen target instead of the max: :func:`munchausen_targets`).
+    = (alpha, tau), the Munchausen target instead of the max: :func:`munchausen_targets`; a batch of every
+    step's returns is mixed by ``return_lambda``: :func:`lambda_mixture`).
 
     The loss summed over learners has, for learner k, exactly the gradient of its own mean loss;
     the gradient norm is clipped per learner (as ``clip_grad_norm_`` does for one network) and
@@ -95,7 +117,7 @@ def dqn_update(online: StackedQ, target: StackedQ, optimizer: torch.optim.Optimi
     and the (K, B) absolute TD errors."""
     q_taken = online(batch["obs"]).gather(2, batch["actions"].unsqueeze(2)).squeeze(2)
     if munchausen is None:
-        y = td_targets(target, batch, gamma, online if double else None)
+        y = td_targets(target, batch, gamma, online if double else None, return_lambda)
     else:
         y = munchausen_targets(target, batch, gamma, *munchausen)
     if advantage_alpha > 0.0:

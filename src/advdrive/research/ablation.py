@@ -110,6 +110,10 @@ ARMS |= {
     # shortest seed's 3,000 episodes
     "tuned_i1_nstep24_gamma9987_slow_al_eps8_lr150k": _tuned(**SLOW_AL_EPS8, lr_decay_steps=150_000,
                                                              learning_rate_end=1e-5),
+    # H14, one sampled return per target: H10's learner with a lambda-return over 48 steps (weights 0.04 * 0.96^(k-1),
+    # 0.15 left on the 48-step return: a mean span of 21.5 steps, about H10's 24) in place of the 24-step return
+    "tuned_i1_nstep48_lambda96_slow_al_eps8_lr": _tuned(**SLOW_AL_EPS8, n_step=48, return_lambda=0.96,
+                                                        lr_decay_steps=400_000, learning_rate_end=1e-5),
     # the decision-interval axis at the same horizon in simulated time: interval k, n = 24 / k, gamma = 0.99 ** (k / 8)
     "tuned_i2_nstep12_gamma9975": _tuned(decision_interval=2, n_step=12, gamma=0.99749),
     "tuned_i4_nstep6_gamma9950": _tuned(decision_interval=4, n_step=6, gamma=0.99499),
@@ -136,6 +140,8 @@ CONTRASTS = (
      "a falling learning rate at 16 ms"),
     ("tuned_i1_nstep24_gamma9987_slow_al_eps8_lr150k", "tuned_i1_nstep24_gamma9987_slow_al_eps8_lr",
      "the learning rate's fall over 150,000 env steps, not 400,000"),
+    ("tuned_i1_nstep48_lambda96_slow_al_eps8_lr", "tuned_i1_nstep24_gamma9987_slow_al_eps8_lr",
+     "a lambda-return over 48 steps in place of the 24-step return at 16 ms"),
 )
 DEFAULT_ARMS = "baseline,interval4,interval8,double,dueling,n_step3,polyak,combo"
 METRICS = ("collision", "success", "safety", "timeout")
