@@ -112,7 +112,7 @@ ARMS |= {
                                                              learning_rate_end=1e-5),
     # H14, one sampled return per target: H10's learner with a lambda-return over 48 steps (weights 0.04 * 0.96^(k-1),
     # 0.15 left on the 48-step return: a mean span of 21.5 steps, about H10's 24) in place of the 24-step return
-    "tuned_i1_nstep48_lambda96_slow_al_eps8_lr": _tuned(**SLOW_AL_EPS8, n_step=48, return_lambda=0.96,
+    "tuned_i1_nstep48_lambda96_slow_al_eps8_lr": _tuned(**{**SLOW_AL_EPS8, "n_step": 48}, return_lambda=0.96,
                                                         lr_decay_steps=400_000, learning_rate_end=1e-5),
     # the decision-interval axis at the same horizon in simulated time: interval k, n = 24 / k, gamma = 0.99 ** (k / 8)
     "tuned_i2_nstep12_gamma9975": _tuned(decision_interval=2, n_step=12, gamma=0.99749),
