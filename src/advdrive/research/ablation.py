@@ -154,14 +154,14 @@ def arm_options(arm: str) -> dict:
 
 
 def validation_results(runs: Path, arm: str) -> dict[tuple[str, float], list[dict]]:
-    """The finished validation jobs of ``arm`` by (method, probability), each cell's results in file order."""
+    """The finished validation jobs of ``arm`` by (method, probability), each cell's results in seed order."""
     by_cell: dict = {}
     for path in sorted((runs / arm / "results").rglob("*.json")):
         result = json.loads(path.read_text())
         spec = result["spec"]
         if spec.get("split") == "validation":
             by_cell.setdefault((spec["method"], spec["adversary_prob"]), []).append(result)
-    return by_cell
+    return {cell: sorted(results, key=lambda r: r["spec"]["seed"]) for cell, results in by_cell.items()}
 
 
 def summarise(runs: Path, arms: list[str]) -> dict:
@@ -172,7 +172,7 @@ def summarise(runs: Path, arms: list[str]) -> dict:
         by_cell = validation_results(runs, arm)
         interval = ARMS[arm].get("decision_interval", DQNConfig().decision_interval)
         for (method, prob), results in sorted(by_cell.items()):
-            ev = [r["evaluation"] for r in sorted(results, key=lambda r: r["spec"]["seed"])]
+            ev = [r["evaluation"] for r in results]
             row = {"arm": arm, "hp": ARMS[arm], "method": method, "adversary_prob": prob, "seeds": len(ev),
                    "train_episodes": results[0]["spec"]["train_episodes"]}
             for metric in METRICS:

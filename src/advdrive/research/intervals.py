@@ -70,17 +70,13 @@ def agents_compared(runs: Path, rows: list[dict[str, Any]]) -> list[dict[str, An
                                       key=lambda c: (c[2], c[1])):
         results = validation_results(runs, arm)
         for a, b in PAIRS:
-            evaluations = [[r["evaluation"] for r in sorted(results.get((m, prob), []), key=_seed)] for m in (a, b)]
+            evaluations = [[r["evaluation"] for r in results.get((m, prob), [])] for m in (a, b)]
             if not all(evaluations) or not shared_episodes(evaluations[0] + evaluations[1]):
                 continue
             out.append({"adversary_prob": prob, "decision_interval": interval, "arm": arm, "first": a, "second": b,
                         **{m: compare_learners(*[[np.array(e["per_episode"]["outcome"]) == m for e in ev]
                                                  for ev in evaluations]) for m in METRICS}})
     return out
-
-
-def _seed(result: dict[str, Any]) -> int:
-    return result["spec"]["seed"]
 
 
 def _difference(test: dict[str, Any]) -> str:
