@@ -15,6 +15,7 @@ from advdrive.agents.networks import StackedQ, fresh_networks, q_network
 from advdrive.agents.replay import ReplayBuffer, sample_stacked
 from advdrive.agents.runs import check_memory
 from advdrive.agents.update import dqn_update, epsilon_at, td_targets
+from advdrive.sim.layout import N_ACTIONS
 
 
 def make_optimizer(online, cfg):
@@ -297,6 +298,22 @@ def test_lambda_returns_train_other_weights_than_the_n_step_return_and_need_n_st
     train(DQNConfig(**small), tmp_path / "n_step", progress=False)
     mixed, plain = (load_model(tmp_path / d)[0].state_dict() for d in ("lambda", "n_step"))
     assert not all(torch.equal(mixed[k], plain[k]) for k in plain)  # the every-step targets reached the update
+
+
+def test_an_option_prior_makes_the_untrained_agent_ask_its_planner_and_only_moves_the_planner_outputs():
+    with pytest.raises(ValueError, match="option_prior.*'primitive' has no planner.*ours-p1"):
+        DQNConfig(agent="primitive", option_prior=1.0)
+    obs = torch.randn(256, DQNConfig().obs_size)
+    for dueling in (False, True):
+        plain, trusting = (fresh_networks([DQNConfig(agent="ours-p3", seed=4, dueling=dueling, option_prior=prior)])[0]
+                           for prior in (0.0, 5.0))
+        q, q_trust = plain(obs), trusting(obs)
+        assert (q_trust.argmax(dim=1) == N_ACTIONS).all()  # P3, the one planner action, everywhere
+        shift = q_trust - q  # the same network otherwise (same seed): only the planner output moved
+        torch.testing.assert_close(shift[:, :N_ACTIONS], torch.full_like(shift[:, :N_ACTIONS],
+                                                                         -5.0 / 5 if dueling else 0.0))
+        torch.testing.assert_close(shift[:, N_ACTIONS], torch.full_like(shift[:, N_ACTIONS], 5.0 * 4 / 5 if dueling
+                                                                        else 5.0))
 
 
 def test_double_dqn_values_the_online_choice_with_the_target_network():

@@ -73,8 +73,9 @@ def test_every_ablation_arm_builds_valid_specs():
     from advdrive.sweep import make_specs
 
     for arm in ablation.ARMS:
-        specs = make_specs(["ours-p1", "primitive"], [0], [0.0], train_episodes=10, test_episodes=5,
-                           split="validation", **ablation.arm_options(arm))
+        options = ablation.arm_options(arm)
+        agents = ["ours-p1"] if options["dqn"].get("option_prior") else ["ours-p1", "primitive"]  # planners only
+        specs = make_specs(agents, [0], [0.0], train_episodes=10, test_episodes=5, split="validation", **options)
         assert all(s.dqn_config() for s in specs)
     assert set(ablation.DEFAULT_ARMS.split(",")) <= set(ablation.ARMS)
     assert set(ablation.REFERENCE) | set(ablation.REFERENCE.values()) <= set(ablation.ARMS)

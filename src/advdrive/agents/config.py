@@ -93,6 +93,9 @@ class DQNConfig:
                                                      "0: off (their alpha: 0.9)")
     munchausen_tau: float = setting(0.03, 0.0, 100.0, "Munchausen DQN's entropy temperature (theirs: 0.03)",
                                     lo_open=True)
+    option_prior: float = setting(0.0, 0.0, 100.0, "added to the initial output bias of each planner action, so "
+                                  "that the untrained agent asks its planner in every state (docs/single-step.md, "
+                                  "H15)")
     snapshot_every: int = setting(0, 0, doc="training episodes between snapshots for checkpoint selection; 0: none")
     snapshot_average: float = setting(0.0, 0.0, 1.0, "tau of an average of the online weights kept beside them, "
                                                      "average <- tau * online + (1 - tau) * average per update; "
@@ -113,6 +116,10 @@ class DQNConfig:
             require(self.n_step > 1 and self.munchausen_alpha == 0, "DQNConfig.return_lambda",
                     "mixes the returns of 1 to n_step steps: set n_step > 1, without munchausen_alpha, got "
                     f"n_step={self.n_step}, munchausen_alpha={self.munchausen_alpha}")
+        if self.option_prior > 0:
+            require(bool(self.planners), "DQNConfig.option_prior",
+                    f"raises the planner actions' values, and agent {self.agent!r} has no planner: use it with "
+                    f"{', '.join(a for a, p in AGENTS.items() if p)}, or leave it 0")
         if self.snapshot_average > 0:
             require(self.snapshot_every > 0, "DQNConfig.snapshot_average",
                     f"averages the weights that snapshots are taken of: set snapshot_every > 0 too, got "

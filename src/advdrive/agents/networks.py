@@ -10,6 +10,7 @@ from collections.abc import Sequence
 import torch
 from torch import nn
 
+from ..sim.layout import N_ACTIONS
 from .config import DQNConfig
 
 
@@ -161,7 +162,11 @@ def fresh_networks(cfgs: Sequence[DQNConfig]) -> list[nn.Sequential]:
     nets = []
     for cfg in cfgs:
         torch.manual_seed(cfg.seed)
-        nets.append(q_network(cfg.obs_size, cfg.n_actions, cfg.hidden_sizes, cfg.dueling))
+        net = q_network(cfg.obs_size, cfg.n_actions, cfg.hidden_sizes, cfg.dueling)
+        if cfg.option_prior:  # the planner actions are the last outputs (a dueling head's value comes after)
+            with torch.no_grad():
+                net[-1 - int(cfg.dueling)].bias[N_ACTIONS:cfg.n_actions] += cfg.option_prior
+        nets.append(net)
     return nets
 
 

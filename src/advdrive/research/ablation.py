@@ -114,6 +114,10 @@ ARMS |= {
     # 0.15 left on the 48-step return: a mean span of 21.5 steps, about H10's 24) in place of the 24-step return
     "tuned_i1_nstep48_lambda96_slow_al_eps8_lr": _tuned(**{**SLOW_AL_EPS8, "n_step": 48}, return_lambda=0.96,
                                                         lr_decay_steps=400_000, learning_rate_end=1e-5),
+    # H15, trust the planner first: H10's learner whose untrained network values each planner action 1 higher, so
+    # that it starts by asking its planner everywhere (ours-p1 and ours-p3 only)
+    "tuned_i1_nstep24_gamma9987_slow_al_eps8_lr_trust": _tuned(**SLOW_AL_EPS8, lr_decay_steps=400_000,
+                                                               learning_rate_end=1e-5, option_prior=1.0),
     # the decision-interval axis at the same horizon in simulated time: interval k, n = 24 / k, gamma = 0.99 ** (k / 8)
     "tuned_i2_nstep12_gamma9975": _tuned(decision_interval=2, n_step=12, gamma=0.99749),
     "tuned_i4_nstep6_gamma9950": _tuned(decision_interval=4, n_step=6, gamma=0.99499),
@@ -142,6 +146,8 @@ CONTRASTS = (
      "the learning rate's fall over 150,000 env steps, not 400,000"),
     ("tuned_i1_nstep48_lambda96_slow_al_eps8_lr", "tuned_i1_nstep24_gamma9987_slow_al_eps8_lr",
      "a lambda-return over 48 steps in place of the 24-step return at 16 ms"),
+    ("tuned_i1_nstep24_gamma9987_slow_al_eps8_lr_trust", "tuned_i1_nstep24_gamma9987_slow_al_eps8_lr",
+     "a prior of trust in the planner at 16 ms"),
 )
 DEFAULT_ARMS = "baseline,interval4,interval8,double,dueling,n_step3,polyak,combo"
 METRICS = ("collision", "success", "safety", "timeout")
