@@ -5,6 +5,8 @@
 #   scripts/headline_issue19.sh i1-p0.01|i1-p0            the best single-step learner on validation episodes
 #       so far for every agent (docs/single-step.md: arm tuned_i1_nstep24_gamma9987_slow_al_eps8, the tuned preset
 #       with --hp on top; H10's falling learning rate is left out until it is validated per agent)
+#   scripts/headline_issue19.sh i1trust-p0|i1trust-p0.01   the same, with H15's learner (H10's falling rate and a
+#       prior of trust in the planner, docs/single-step.md) for ours-p1 and ours-p3; primitive as in i1-*
 # 10 training seeds at p = 0.01 and 0, 5 at 0.005 and 0.02. Rerun to resume.
 cd "$(dirname "$0")/.." || exit 1
 export SDL_VIDEODRIVER=dummy
@@ -18,9 +20,16 @@ case $1 in
      args=(--seeds 10 --set adversary_lane_change_prob=$prob --runs runs/headline-$1 --hp decision_interval=1
            --hp n_step=24 --hp gamma=0.99874 --hp train_frequency=32 --hp target_update_steps=800
            --hp advantage_alpha=0.9 --hp epsilon_start=0.0125 --hp epsilon_end=0.0025) ;;
-  *) echo "usage: $0 p0.01|p0|p0.005|p0.02|i1-p0.01|i1-p0" >&2; exit 2 ;;
+  i1trust-p0.01|i1trust-p0) prob=${1#i1trust-p}  # H15's learner for the agents with a planner, H9's for primitive
+     trust=(--hp ours-p1:option_prior=1 --hp ours-p1:lr_decay_steps=400000 --hp ours-p1:learning_rate_end=1e-5
+            --hp ours-p3:option_prior=1 --hp ours-p3:lr_decay_steps=400000 --hp ours-p3:learning_rate_end=1e-5)
+     args=(--seeds 10 --set adversary_lane_change_prob=$prob --runs runs/headline-i1-p$prob --hp decision_interval=1
+           --hp n_step=24 --hp gamma=0.99874 --hp train_frequency=32 --hp target_update_steps=800
+           --hp advantage_alpha=0.9 --hp epsilon_start=0.0125 --hp epsilon_end=0.0025 "${trust[@]}") ;;
+  *) echo "usage: $0 p0.01|p0|p0.005|p0.02|i1-p0.01|i1-p0|i1trust-p0.01|i1trust-p0" >&2; exit 2 ;;
 esac
-case $1 in i1-*) out=results/headline/interval1-${1#i1-} ;; *) out=results/headline/interval8-$1 ;; esac
+case $1 in i1-*) out=results/headline/interval1-${1#i1-} ;; i1trust-*) out=results/headline/interval1-trust-${1#i1trust-} ;;
+  *) out=results/headline/interval8-$1 ;; esac
 t0=$(date +%s)
 echo "$(date -Is) start $1: ${base[*]} ${args[*]} --out $out" >> logs/headline.log
 .venv/bin/advdrive reproduce "${base[@]}" "${args[@]}" --out $out > "logs/headline-$1.out" 2> "logs/headline-$1.err"

@@ -118,6 +118,30 @@ def test_hp_overrides_reach_every_agent_and_train_in_their_own_folder(tmp_path):
     assert run_dir_of(tmp_path, budget, "ours-p1", 3, tag) == tmp_path / f"tiny-{tag}" / "ours-p1-seed3"
 
 
+def test_an_agent_hp_reaches_that_agent_only_and_shared_hps_keep_their_folder():
+    from advdrive.experiment import learner_tag
+    from advdrive.sweep.reproduce import reproduce_hp, reproduce_specs
+
+    hp = reproduce_hp(["decision_interval=1", "ours-p1:option_prior=1", "ours-p3:option_prior=2",
+                       "ours-p3:lr_decay_steps=1000"])
+    assert hp == {"decision_interval": 1, "ours-p1": {"option_prior": 1.0},
+                  "ours-p3": {"option_prior": 2.0, "lr_decay_steps": 1000}}
+    specs = reproduce_specs(Budget("tiny", 100, 20), [0, 1], SHORT, "tuned", hp)
+    cfg = {(s.method, s.seed): s.dqn_config() for s in specs if s.learns}
+    assert [cfg[m, 0].option_prior for m in ("primitive", "ours-p1", "ours-p3")] == [0.0, 1.0, 2.0]
+    assert [cfg[m, 1].lr_decay_steps for m in ("primitive", "ours-p1", "ours-p3")] == [0, 0, 1000]
+    assert {c.decision_interval for c in cfg.values()} == {1}
+    # without agent entries the specs and the folder are as before: the 16 ms headline's runs resume
+    shared = ["decision_interval=1", "n_step=24", "gamma=0.99874", "train_frequency=32", "target_update_steps=800",
+              "advantage_alpha=0.9", "epsilon_start=0.0125", "epsilon_end=0.0025"]
+    assert learner_tag("tuned", reproduce_hp(shared)) == "tuned+hp766d1292"
+    assert learner_tag("tuned", hp) != learner_tag("tuned", {"decision_interval": 1})
+    with pytest.raises(ValueError, match="'ours-p2' is not an agent.*primitive, ours-p1, ours-p3"):
+        reproduce_hp(["ours-p2:option_prior=1"])
+    with pytest.raises(ValueError, match="option_prior.*'primitive' has no planner"):
+        reproduce_specs(Budget("tiny", 100, 20), [0], SHORT, "tuned", reproduce_hp(["primitive:option_prior=1"]))
+
+
 def test_a_bad_hp_is_refused_naming_the_field_before_any_work(tmp_path, capsys):
     from advdrive.cli import main
 

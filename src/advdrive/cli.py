@@ -133,16 +133,16 @@ def _check_run_kind(out: Path, several: bool) -> None:
 
 
 def cmd_reproduce(args: argparse.Namespace) -> int:
-    from .agents import DQNConfig, preset_scenario
+    from .agents import preset_scenario
     from .experiment import table1_markdown
     from .sweep.backends import make_backend
-    from .sweep.reproduce import reproduce
+    from .sweep.reproduce import reproduce, reproduce_hp
 
     out = args.out or ("results/full" if args.full else "results")
     check_writable(out, directory=True)
     check_writable(args.runs, directory=True, option="--runs")
     scenario = ScenarioConfig.from_overrides(args.set, base=preset_scenario(args.preset))
-    hp = DQNConfig.overrides_from(args.hp)
+    hp = reproduce_hp(args.hp)
     backend = make_backend(ray=True, address=args.address, workers=args.workers) if args.ray else None
     try:
         table = reproduce(full=args.full, seeds=list(range(args.seeds)), out_dir=out, runs_dir=args.runs,
@@ -223,8 +223,9 @@ def build_parser() -> argparse.ArgumentParser:
     rp.add_argument("--preset", choices=sorted(PRESETS), default="paper",
                     help="learner settings: the paper's (default) or the tuned ones (docs/learning.md); --hp on top")
     rp.add_argument("--hp", action="append", default=[], metavar="KEY=VALUE",
-                    help="override a DQNConfig field of every agent, e.g. --hp decision_interval=1 (docs/agents.md); "
-                    "the runs go to their own folder, RUNS/<budget>-<preset>+hp<hash>")
+                    help="override a DQNConfig field of every agent, e.g. --hp decision_interval=1 (docs/agents.md), "
+                    "or of one agent, e.g. --hp ours-p1:option_prior=1; the runs go to their own folder, "
+                    "RUNS/<budget>-<preset>+hp<hash>")
     rp.add_argument("--group-size", type=int_in(1, 1024), default=DEFAULT_GROUP_SIZE,
                     help=f"seeds of an agent stacked in one process, at most (default {DEFAULT_GROUP_SIZE})")
     rp.add_argument("--ray", action="store_true", help="run the jobs as Ray tasks (pip install 'advdrive[ray]')")

@@ -17,7 +17,7 @@ import time
 from pathlib import Path
 from typing import Any
 
-from ..agents import AGENTS, preset, preset_scenario
+from ..agents import AGENTS, DQNConfig, preset, preset_scenario
 from ..config import ScenarioConfig
 from ..evaluation import EvaluationResult
 from ..experiment import (
@@ -45,15 +45,37 @@ from .jobs import JobSpec, group_key, make_specs
 from .runner import read_result, run_sweep
 
 
+def reproduce_hp(pairs: list[str]) -> dict[str, Any]:
+    """``--hp`` of ``reproduce``: ``KEY=VALUE`` for every agent, ``AGENT:KEY=VALUE`` for one agent (each
+    agent at its own best settings), the latter kept as ``{AGENT: {KEY: VALUE}}``."""
+    shared, own = [], {}
+    for pair in pairs:
+        agent, colon, rest = pair.partition(":")
+        if not colon or "=" in agent:  # KEY=VALUE (a value may hold a colon)
+            shared.append(pair)
+        elif agent in AGENTS:
+            own.setdefault(agent, []).append(rest)
+        else:
+            raise ValueError(f"--hp {pair!r}: {agent!r} is not an agent; give KEY=VALUE for every agent or "
+                             f"AGENT:KEY=VALUE with AGENT one of {', '.join(AGENTS)}")
+    return {**DQNConfig.overrides_from(shared),
+            **{agent: DQNConfig.overrides_from(agent_pairs) for agent, agent_pairs in own.items()}}
+
+
 def reproduce_specs(budget: Budget, seeds: list[int], scenario: ScenarioConfig, preset_name: str,
                     hp: dict[str, Any] | None = None) -> list[JobSpec]:
-    """The agents' jobs for every seed (the preset's learner settings, ``hp`` on top) and the planners'
-    for one (they do not learn: every seed would give the same result), all on the same test episodes."""
+    """The agents' jobs for every seed (the preset's learner settings, ``hp`` on top: its shared fields,
+    then the agent's own, :func:`reproduce_hp`) and the planners' for one (they do not learn: every seed
+    would give the same result), all on the same test episodes."""
     common = dict(train_episodes=budget.train_episodes, test_episodes=budget.test_episodes, scenario=scenario,
                   split="test")
     probs = [scenario.adversary_lane_change_prob]
-    return (make_specs(list(AGENTS), seeds, probs, dqn={**preset(preset_name), **(hp or {})}, **common)
-            + make_specs(list(PLANNER_METHODS), [0], probs, **common))
+    hp = dict(hp or {})
+    shared = {k: v for k, v in hp.items() if k not in AGENTS}
+    agents = [spec for agent in AGENTS
+              for spec in make_specs([agent], seeds, probs, dqn={**preset(preset_name), **shared,
+                                                                 **hp.get(agent, {})}, **common)]
+    return agents + make_specs(list(PLANNER_METHODS), [0], probs, **common)
 
 
 def reproduce(*, full: bool = False, seeds: list[int] | None = None, out_dir: str | Path = "results",
