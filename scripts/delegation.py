@@ -65,9 +65,10 @@ def main() -> None:
     parser.add_argument("--out", type=Path)
     args = parser.parse_args()
     rows = models(args.runs)
-    lines = [f"# Delegation of lane changes ({len(rows)} validation models; `scripts/delegation.py`)", "",
-             "Models of one training seed under different arms are not independent, so the p-values overstate.", "",
-             *groups_markdown(rows, args.under), "",
+    head = [f"# Delegation of lane changes ({len(rows)} validation models; `scripts/delegation.py`)", "",
+            "Models of one training seed under different arms are not independent, so the p-values overstate.", "",
+            *groups_markdown(rows, args.under)]
+    lines = [*head, "",
              "| runs | arm | agent | p | seed | interval | own switch % | planner % | collision % |",
              "|---|---|---|---:|---:|---:|---:|---:|---:|",
              *[f"| {r['runs']} | {r['arm']} | {r['agent']} | {r['p']:g} | {r['seed']} | {r['interval']} | "
@@ -75,7 +76,7 @@ def main() -> None:
     text = "\n".join(lines) + "\n"
     if args.out:
         write_text_atomic(args.out, text)
-    print("\n".join(lines[:4 + len(groups_markdown(rows, args.under))]))
+    print("\n".join(head))
 
 
 if __name__ == "__main__":
