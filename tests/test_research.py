@@ -290,3 +290,30 @@ def test_agents_at_one_interval_are_compared_on_their_shared_episodes_and_only_t
     assert compared["success"]["difference"] == pytest.approx(+30.0)
     table = intervals.comparisons_markdown([compared])
     assert "| 0 | 8 (128 ms) | ours-p1 - primitive | -30.0 [" in table
+
+
+def test_delegation_splits_the_models_by_their_own_switches_and_tests_the_groups(tmp_path):
+    from advdrive.research.delegation import groups_markdown, models
+
+    def result(arm, agent, seed, own_switch, collision, interval=1, split="validation"):
+        planner = {"ours-p1": "p1", "ours-p3": "p3"}[agent]
+        path = tmp_path / arm / "results" / agent / "p0" / f"seed{seed}.json"
+        path.parent.mkdir(parents=True, exist_ok=True)
+        path.write_text(json.dumps({
+            "spec": {"method": agent, "adversary_prob": 0.0, "seed": seed, "split": split},
+            "evaluation": {"chosen_actions": {"accelerate": 0.5 - own_switch, "no action": 0.0, "decelerate": 0.0,
+                                              "switch right": own_switch, planner: 0.5},
+                           "policy_settings": {"decision_interval": interval},
+                           "rates": {"collision": {"rate": collision / 100}}}}))
+
+    for seed in range(3):
+        result("a", "ours-p1", seed, own_switch=0.0, collision=0.2 * seed)  # delegates
+        result("b", "ours-p3", seed, own_switch=0.1, collision=4.0 + seed)  # switches itself
+    result("c", "ours-p1", 0, own_switch=0.0, collision=50.0, split="test")  # a test read: left out
+    result("d", "ours-p1", 0, own_switch=0.0, collision=0.0, interval=8)
+    rows = models([tmp_path])
+    assert len(rows) == 7 and {r["planner"] for r in rows} == {0.5}
+    one, eight = groups_markdown(rows, under=0.005)[2:]
+    assert one.startswith("| 1, 0 | 3 models, mean 0.20 (0.0 to 0.4) | 3 models, mean 5.00 (4.0 to 6.0) | ")
+    assert float(one.split("|")[-2]) == pytest.approx(0.1)  # exact Mann-Whitney, 3 against 3, no overlap: 2 / 20
+    assert eight == "| 8, 0 | 1 models, mean 0.00 (0.0 to 0.0) | none |  |"
