@@ -6,31 +6,31 @@ two-sided Mann-Whitney test. It trains and tests nothing."""
 
 from __future__ import annotations
 
-import json
 from pathlib import Path
 
 import numpy as np
 from scipy import stats
 
+from .ablation import validation_results
+
 
 def models(folders: list[Path]) -> list[dict]:
-    """One row per validation result of an agent with a planner option, under ``<folder>/<arm>/results``."""
+    """One row per validation result of an agent with a planner option, for every arm under the folders."""
     rows = []
     for folder in folders:
-        for path in sorted(folder.glob("*/results/ours-p*/p*/seed*.json")):
-            result = json.loads(path.read_text())
-            if result["spec"].get("split") != "validation":
-                continue
-            evaluation = result["evaluation"]
-            actions = evaluation["chosen_actions"]
-            rows.append({"arm": path.relative_to(folder).parts[0], "runs": str(folder),
-                         "agent": result["spec"]["method"], "p": result["spec"]["adversary_prob"],
-                         "seed": result["spec"]["seed"],
-                         "interval": evaluation["policy_settings"]["decision_interval"],
-                         "own_switch": actions["switch right"],
-                         "planner": sum(v for k, v in actions.items() if k.startswith("p")),
-                         "collision": 100 * evaluation["rates"]["collision"]["rate"]})
+        for arm in sorted(d.name for d in folder.iterdir() if (d / "results").is_dir()):
+            for (agent, _), results in validation_results(folder, arm).items():
+                rows += [_model(folder, arm, result) for result in results if agent.startswith("ours-")]
     return rows
+
+
+def _model(folder: Path, arm: str, result: dict) -> dict:
+    evaluation, actions = result["evaluation"], result["evaluation"]["chosen_actions"]
+    return {"arm": arm, "runs": str(folder), "agent": result["spec"]["method"],
+            "p": result["spec"]["adversary_prob"], "seed": result["spec"]["seed"],
+            "interval": evaluation["policy_settings"]["decision_interval"], "own_switch": actions["switch right"],
+            "planner": sum(v for k, v in actions.items() if k.startswith("p")),
+            "collision": 100 * evaluation["rates"]["collision"]["rate"]}
 
 
 def groups_markdown(rows: list[dict], under: float) -> list[str]:
