@@ -7,7 +7,7 @@
 #       with --hp on top; H10's falling learning rate is left out until it is validated per agent)
 #   scripts/headline_issue19.sh i1trust-p0|i1trust-p0.01   the same, with H15's learner (H10's falling rate and a
 #       prior of trust in the planner, docs/single-step.md) for ours-p1 and ours-p3; primitive as in i1-*
-# 10 training seeds at p = 0.01 and 0, 5 at 0.005 and 0.02. Rerun to resume.
+# 10 training seeds at p = 0.01 and 0, 5 at 0.005 and 0.02. Rerun to resume (on a fresh machine too).
 cd "$(dirname "$0")/.." || exit 1
 export SDL_VIDEODRIVER=dummy
 mkdir -p logs
@@ -30,9 +30,19 @@ case $1 in
 esac
 case $1 in i1-*) out=results/headline/interval1-${1#i1-} ;; i1trust-*) out=results/headline/interval1-trust-${1#i1trust-} ;;
   *) out=results/headline/interval8-$1 ;; esac
+# runs/ is scratch, lost with the machine: finished jobs are kept under results/carried/ as they finish (commit
+# it), and put back here before resuming (advdrive.sweep.carry)
+for i in "${!args[@]}"; do [ "${args[$i]}" = --runs ] && runs=${args[$((i + 1))]}; done
+kept=results/carried/${runs#runs/}
+carry() { .venv/bin/python scripts/carry_runs.py "$@" >> logs/headline.log 2>&1; }
+[ -d "$kept" ] && carry restore "$kept" "$runs"
 t0=$(date +%s)
 echo "$(date -Is) start $1: ${base[*]} ${args[*]} --out $out" >> logs/headline.log
+(while sleep 300; do carry keep "$runs" "$kept"; done) &
+keeper=$!
 .venv/bin/advdrive reproduce "${base[@]}" "${args[@]}" --out $out > "logs/headline-$1.out" 2> "logs/headline-$1.err"
 rc=$?
+kill $keeper
+carry keep "$runs" "$kept"
 echo "$(date -Is) end $1 rc=$rc wall=$(( $(date +%s) - t0 ))s" >> logs/headline.log
 [ $rc = 0 ] && .venv/bin/advdrive claims $out >> "logs/headline-$1.out" 2>> "logs/headline-$1.err"

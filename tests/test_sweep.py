@@ -7,6 +7,7 @@ from __future__ import annotations
 import argparse
 import json
 import os
+import shutil
 import signal
 import subprocess
 import sys
@@ -237,3 +238,68 @@ def test_the_t_interval_hand_computed():
     assert mean_interval([2.0, 2.0, 2.0]) == (2.0, 2.0)
     d = describe([0.1, 0.2, 0.3, 0.4])
     assert (d["n"], d["mean"], d["iqm"]) == (4, pytest.approx(0.25), pytest.approx(0.25))
+
+
+# ---- carrying finished jobs to a fresh machine ------------------------------------------------
+def test_kept_jobs_restored_on_a_fresh_machine_are_skipped_and_keep_their_run_files(local_sweep, tmp_path):
+    from advdrive.sweep.carry import LIGHT_FILES, keep, restore
+
+    out, specs = local_sweep
+    runs = tmp_path / "runs"
+    shutil.copytree(out, runs / "sweep")
+    half = result_path(runs / "sweep", specs[0])
+    half.write_text('{"id": ')  # a result killed while written: that job is not finished
+    selected = run_path(runs / "sweep", next(s for s in specs[1:] if s.learns))
+    (selected / "selection.json").write_text('{"selected": 500}')  # as a run with checkpoint selection has
+    (selected / "selected.safetensors").write_bytes(b"weights")
+    archive = tmp_path / "kept"
+    kept = keep(runs, archive)
+    assert sorted(kept) == sorted(f"sweep/{s.id}" for s in specs[1:])
+    assert keep(runs, archive) == []  # what is kept stays as it is
+    heavy = [p for p in archive.rglob("*") if p.name in ("checkpoint", "snapshots") or p.suffix == ".lock"]
+    assert heavy == []  # replay buffers and snapshots stay behind
+
+    fresh = tmp_path / "fresh"
+    assert restore(archive, fresh) > len(kept)
+    for spec in specs[1:]:
+        assert json.loads(result_path(fresh / "sweep", spec).read_text()) == json.loads(
+            result_path(out, spec).read_text())
+        if spec.learns:
+            run, kept_run = run_path(fresh / "sweep", spec), run_path(runs / "sweep", spec)
+            assert read_log(run) == read_log(kept_run)
+            light = [name for name in LIGHT_FILES if (kept_run / name).is_file()]
+            assert "config.json" in light
+            for name in light:
+                assert (run / name).read_bytes() == (kept_run / name).read_bytes()
+    assert (fresh / selected.relative_to(runs) / "selected.safetensors").read_bytes() == b"weights"
+
+    ran = []  # the same sweep on the fresh machine runs only the job that was not kept
+    report = run_sweep(specs, fresh / "sweep", LocalBackend(workers=1), job=_recording_group(ran), progress=False)
+    assert report.ok and sorted(report.skipped) == sorted(s.id for s in specs[1:]) and report.ran == [specs[0].id]
+    assert ran == [1]
+
+
+def test_a_reproduce_folder_keeps_each_agent_run_beside_its_result(tmp_path):
+    from advdrive.sweep.carry import keep, restore
+
+    folder = tmp_path / "runs" / "full-tuned"  # reproduce's layout: <agent>-seed<S>/ beside results/
+    (folder / "results" / "ours-p1" / "p0.01").mkdir(parents=True)
+    (folder / "results" / "ours-p1" / "p0.01" / "seed3.json").write_text('{"id": "ours-p1/p0.01/seed3"}')
+    (folder / "results" / "p3" / "p0.01").mkdir(parents=True)
+    (folder / "results" / "p3" / "p0.01" / "seed0.json").write_text('{"id": "p3/p0.01/seed0"}')
+    for seed in (3, 4):  # seed 4 is still training: no result, not kept
+        (folder / f"ours-p1-seed{seed}" / "checkpoint").mkdir(parents=True)
+        (folder / f"ours-p1-seed{seed}" / "config.json").write_text("{}")
+        (folder / f"ours-p1-seed{seed}" / "episodes.csv").write_text("episode,return\n0,-10\n")
+        (folder / f"ours-p1-seed{seed}" / "checkpoint" / "state.safetensors").write_bytes(b"buffer")
+    assert sorted(keep(tmp_path / "runs", tmp_path / "kept")) == ["full-tuned/ours-p1/p0.01/seed3",
+                                                                  "full-tuned/p3/p0.01/seed0"]
+    kept = tmp_path / "kept"
+    assert sorted(p.relative_to(kept).as_posix() for p in kept.rglob("*") if p.is_file()) == [
+        "full-tuned/ours-p1-seed3/config.json", "full-tuned/ours-p1-seed3/episodes.csv.gz",
+        "full-tuned/results/ours-p1/p0.01/seed3.json", "full-tuned/results/p3/p0.01/seed0.json"]
+    assert restore(tmp_path / "kept", tmp_path / "fresh") == 4
+    assert (tmp_path / "fresh" / "full-tuned" / "ours-p1-seed3" / "episodes.csv").read_text() == \
+        "episode,return\n0,-10\n"
+    with pytest.raises(ValueError, match="not a folder of kept runs"):
+        restore(tmp_path / "nothing", tmp_path / "fresh")
