@@ -14,7 +14,7 @@ from advdrive.agents import DQNConfig, Trainer, load_model, train, train_seeds
 from advdrive.agents.networks import StackedQ, fresh_networks, q_network
 from advdrive.agents.replay import ReplayBuffer, sample_stacked
 from advdrive.agents.runs import check_memory
-from advdrive.agents.update import dqn_update, epsilon_at, td_targets
+from advdrive.agents.update import dqn_update, epsilon_at, option_bonus_at, td_targets
 from advdrive.sim.layout import N_ACTIONS
 
 
@@ -125,6 +125,24 @@ def test_epsilon_falls_linearly_from_0_1_to_0_02_then_stays():
     assert epsilon_at(999, cfg) == pytest.approx(0.02)
     values = [epsilon_at(e, cfg) for e in range(200)]
     assert all(a >= b for a, b in zip(values, values[1:], strict=False))
+
+
+def test_an_option_bonus_makes_the_learner_ask_its_planner_while_it_lasts_and_fades_to_nothing(tmp_path):
+    with pytest.raises(ValueError, match="option_bonus.*'primitive' has no planner"):
+        DQNConfig(agent="primitive", option_bonus=1.0)
+    cfg = DQNConfig(agent="ours-p1", episodes=100, option_bonus=50.0, epsilon_start=0.0, epsilon_end=0.0,
+                    num_envs=4, buffer_size=500, batch_size=4)
+    assert [option_bonus_at(e, cfg) for e in (0, 50, 100, 200)] == pytest.approx([50.0, 25.0, 0.0, 0.0])
+    plain = dataclasses.replace(cfg, option_bonus=0.0)
+    trainers = [Trainer([c, dataclasses.replace(c, seed=1)], [tmp_path / f"{i}a", tmp_path / f"{i}b"], progress=False)
+                for i, c in enumerate((plain, cfg))]
+    q = trainers[0].online(torch.from_numpy(trainers[0].obs.reshape(2, 4, -1))).detach()
+    assert (q.argmax(dim=2) < N_ACTIONS).any()  # untrained, the plain learner picks primitives somewhere
+    assert (trainers[0].act(trainers[0].obs) == q.argmax(dim=2).reshape(-1).numpy()).all()
+    assert (trainers[1].act(trainers[1].obs) == N_ACTIONS).all()  # the same network with the bonus: P1 everywhere
+    for learner in trainers[1].learners:  # at the last episode the bonus is gone: it acts as the plain learner
+        learner.log = [{}] * cfg.episodes
+    assert (trainers[1].act(trainers[1].obs) == trainers[0].act(trainers[0].obs)).all()
 
 
 def test_target_network_copies_the_online_network_every_target_update_steps(tmp_path):

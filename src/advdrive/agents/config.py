@@ -96,6 +96,9 @@ class DQNConfig:
     option_prior: float = setting(0.0, 0.0, 100.0, "added to the initial output bias of each planner action, so "
                                   "that the untrained agent asks its planner in every state (docs/single-step.md, "
                                   "H15)")
+    option_bonus: float = setting(0.0, 0.0, 100.0, "added to each planner action's value when the learner acts in "
+                                  "training, fading linearly to 0 over the training episodes; the targets and "
+                                  "the trained agent never see it (docs/single-step.md, H17)")
     snapshot_every: int = setting(0, 0, doc="training episodes between snapshots for checkpoint selection; 0: none")
     snapshot_average: float = setting(0.0, 0.0, 1.0, "tau of an average of the online weights kept beside them, "
                                                      "average <- tau * online + (1 - tau) * average per update; "
@@ -116,10 +119,11 @@ class DQNConfig:
             require(self.n_step > 1 and self.munchausen_alpha == 0, "DQNConfig.return_lambda",
                     "mixes the returns of 1 to n_step steps: set n_step > 1, without munchausen_alpha, got "
                     f"n_step={self.n_step}, munchausen_alpha={self.munchausen_alpha}")
-        if self.option_prior > 0:
-            require(bool(self.planners), "DQNConfig.option_prior",
-                    f"raises the planner actions' values, and agent {self.agent!r} has no planner: use it with "
-                    f"{', '.join(a for a, p in AGENTS.items() if p)}, or leave it 0")
+        for name in ("option_prior", "option_bonus"):
+            if getattr(self, name) > 0:
+                require(bool(self.planners), f"DQNConfig.{name}",
+                        f"raises the planner actions' values, and agent {self.agent!r} has no planner: use it with "
+                        f"{', '.join(a for a, p in AGENTS.items() if p)}, or leave it 0")
         if self.snapshot_average > 0:
             require(self.snapshot_every > 0, "DQNConfig.snapshot_average",
                     f"averages the weights that snapshots are taken of: set snapshot_every > 0 too, got "

@@ -27,7 +27,7 @@ from .config import DQNConfig, check_stack
 from .monitor import ProgressBar, StopRequest, tensorboard, write_scalars
 from .networks import StackedQ, fresh_networks
 from .replay import ReplayBuffer, sample_stacked
-from .update import dqn_update, epsilon_at, learning_rate_at, make_optimizer, priority_beta_at
+from .update import dqn_update, epsilon_at, learning_rate_at, make_optimizer, option_bonus_at, priority_beta_at
 
 
 @dataclass
@@ -166,7 +166,11 @@ class Trainer:
         """Epsilon-greedy over each learner's actions (primitives and options alike)."""
         k, n = self.n_learners, self.cfg.num_envs
         with torch.inference_mode():
-            greedy = self.online(torch.from_numpy(obs.reshape(k, n, -1))).argmax(dim=2).numpy()
+            q = self.online(torch.from_numpy(obs.reshape(k, n, -1)))
+            if self.cfg.option_bonus > 0:  # trust the planner first (H17): only how the learner acts in training
+                bonus = torch.tensor([option_bonus_at(len(learner.log), learner.cfg) for learner in self.learners])
+                q[:, :, N_ACTIONS:] += bonus.to(q.dtype)[:, None, None]
+            greedy = q.argmax(dim=2).numpy()
         actions = np.empty((k, n), dtype=np.int64)
         for i, learner in enumerate(self.learners):
             eps = epsilon_at(len(learner.log), learner.cfg)

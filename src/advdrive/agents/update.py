@@ -20,6 +20,11 @@ def epsilon_at(episode: int, cfg: DQNConfig) -> float:
     return cfg.epsilon_start + frac * (cfg.epsilon_end - cfg.epsilon_start)
 
 
+def option_bonus_at(episode: int, cfg: DQNConfig) -> float:
+    """The planner actions' bonus when acting: option_bonus at episode 0, linearly to 0 at the last."""
+    return cfg.option_bonus * max(0.0, 1.0 - episode / cfg.episodes)
+
+
 def priority_beta_at(episode: int, cfg: DQNConfig) -> float:
     """Importance-sampling exponent: linear from priority_beta at episode 0 to 1 at the last."""
     return cfg.priority_beta + (1.0 - cfg.priority_beta) * min(1.0, episode / cfg.episodes)

@@ -118,6 +118,10 @@ ARMS |= {
     # that it starts by asking its planner everywhere (ours-p1 and ours-p3 only)
     "tuned_i1_nstep24_gamma9987_slow_al_eps8_lr_trust": _tuned(**SLOW_AL_EPS8, lr_decay_steps=400_000,
                                                                learning_rate_end=1e-5, option_prior=1.0),
+    # H17, trust first, then learn to override: H10's learner that acts as if each planner action were worth 1 more,
+    # the bonus fading linearly to 0 over training; unlike H15's prior, the values it learns never hold it
+    "tuned_i1_nstep24_gamma9987_slow_al_eps8_lr_fade": _tuned(**SLOW_AL_EPS8, lr_decay_steps=400_000,
+                                                              learning_rate_end=1e-5, option_bonus=1.0),
     # the decision-interval axis at the same horizon in simulated time: interval k, n = 24 / k, gamma = 0.99 ** (k / 8)
     "tuned_i2_nstep12_gamma9975": _tuned(decision_interval=2, n_step=12, gamma=0.99749),
     "tuned_i4_nstep6_gamma9950": _tuned(decision_interval=4, n_step=6, gamma=0.99499),
@@ -148,6 +152,8 @@ CONTRASTS = (
      "a lambda-return over 48 steps in place of the 24-step return at 16 ms"),
     ("tuned_i1_nstep24_gamma9987_slow_al_eps8_lr_trust", "tuned_i1_nstep24_gamma9987_slow_al_eps8_lr",
      "a prior of trust in the planner at 16 ms"),
+    ("tuned_i1_nstep24_gamma9987_slow_al_eps8_lr_fade", "tuned_i1_nstep24_gamma9987_slow_al_eps8_lr",
+     "a fading bonus on the planner when acting, at 16 ms"),
 )
 DEFAULT_ARMS = "baseline,interval4,interval8,double,dueling,n_step3,polyak,combo"
 METRICS = ("collision", "success", "safety", "timeout")
