@@ -7,7 +7,7 @@ import json
 import numpy as np
 import pytest
 
-from advdrive.claims import claims
+from advdrive.claims import against, claims
 
 
 def _evaluation(outcomes: list[str], seeds: list[int] | None) -> dict:
@@ -105,3 +105,22 @@ def test_every_learned_agent_is_set_against_the_best_planner_on_both_metrics(tmp
     assert not ahead["ours-p1"]["ahead"]
     assert ahead["primitive"]["rows"][0]["difference"] == pytest.approx(2.5 - 15.0)
     assert "| primitive |" in (tmp_path / "claims.md").read_text().split("best planner (P3")[1]
+
+
+def test_against_sets_each_agent_against_the_same_agent_of_another_output(tmp_path):
+    for name in ("interval1", "interval8", "old"):
+        (tmp_path / name).mkdir()
+    fine = _folder(tmp_path / "interval1", {"ours-p1": [5, 6, 4, 5, 6], "primitive": [30, 32, 28, 31, 29]})
+    coarse = _folder(tmp_path / "interval8", {"ours-p1": [6, 5, 5, 4, 6], "primitive": [10, 12, 9, 11, 10]})
+    found = against(fine, coarse)
+    rows = {(r["agent"], r["metric"]): r for r in found["rows"]}
+    assert sorted(rows) == [("ours-p1", "test collision %"), ("ours-p1", "test success %"),
+                            ("primitive", "test collision %"), ("primitive", "test success %")]
+    worse = rows[("primitive", "test collision %")]  # 30 against 10.4 of 200 a seed: 9.8 points more, plainly
+    assert worse["difference"] == pytest.approx(9.8) and worse["p"] < 1e-5 and worse["mcnemar"]["pairs"] == 1000
+    assert rows[("ours-p1", "test collision %")]["p"] > 0.5
+    table = (fine / "against-interval8.md").read_text()
+    assert "| primitive | test collision % |" in table and "**higher**" in table and "**not shown**" in table
+    unpaired = _folder(tmp_path / "old", {"ours-p1": [5, 6, 4, 5, 6]}, paired=False)
+    with pytest.raises(ValueError, match="not the same ones"):
+        against(fine, unpaired)

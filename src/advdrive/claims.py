@@ -50,6 +50,51 @@ def claims(results_dir: str | Path) -> dict[str, Any]:
     return found
 
 
+def against(results_dir: str | Path, other_dir: str | Path) -> dict[str, Any]:
+    """Each learned agent of ``results_dir`` against the same agent of ``other_dir`` (another learner: a
+    decision interval, a preset) on the test episodes, collision and success: Welch over the training seeds,
+    McNemar over the episode pairs beside it; refused unless both met the same episodes. Writes
+    ``against-<other folder's name>.md`` and ``.json`` in ``results_dir``."""
+    results_dir, other_dir = Path(results_dir), Path(other_dir)
+    mine, theirs = (read_results_json(Path(d) / "evaluations.json") for d in (results_dir, other_dir))
+    rows = []
+    for agent in (a for a in (*OURS, "primitive") if a in mine and a in theirs):
+        if not stats.shared_episodes(mine[agent] + theirs[agent]):
+            raise ValueError(f"{results_dir} and {other_dir}: {agent}'s test episodes are not the same ones; "
+                             "compare outputs made on the same test episodes (the same --test-episodes)")
+        for metric in ("collision", "success"):
+            a, b = ([np.array(e["per_episode"]["outcome"]) == metric for e in evs]
+                    for evs in (mine[agent], theirs[agent]))
+            test = stats.compare_learners(a, b)
+            rows.append({"agent": agent, "metric": f"test {metric} %",
+                         "ours": stats.describe([100 * x.mean() for x in a], stats.PERCENT),
+                         "other": stats.describe([100 * y.mean() for y in b], stats.PERCENT),
+                         **_test_fields(test), "mcnemar": test.get("mcnemar")})
+    found = {"results": str(results_dir), "against": str(other_dir), "alpha": ALPHA, "rows": rows}
+    name = f"against-{other_dir.resolve().name}"
+    write_text_atomic(results_dir / f"{name}.json", json.dumps(_json_safe(found), indent=2))
+    write_text_atomic(results_dir / f"{name}.md", against_markdown(found))
+    return found
+
+
+def against_markdown(found: dict[str, Any]) -> str:
+    lines = [f"# `{found['results']}` against `{found['against']}`", "",
+             "Each agent against the same agent of the other output, on the same test episodes: means over training "
+             "seeds [95% t interval], the difference [Welch 95% interval] and Welch's p over seeds, the exact "
+             f"McNemar p over the episode pairs beside it; lower or higher at p < {ALPHA}.", "",
+             "| agent | metric | this | other | difference | Welch p | McNemar p | at p < 0.05 |",
+             "|---|---|---|---|---|---:|---:|---|"]
+    for r in found["rows"]:
+        low, high = r["interval"]
+        shown = "not shown" if not np.isfinite(r["p"]) or r["p"] >= ALPHA else (
+            "lower" if r["difference"] < 0 else "higher")
+        mcnemar = f"{r['mcnemar']['p']:.2g}" if r.get("mcnemar") else "—"
+        lines.append(f"| {r['agent']} | {r['metric']} | {stats.format_mean(r['ours'])} | "
+                     f"{stats.format_mean(r['other'])} | {r['difference']:+.1f} [{low:+.1f}, {high:+.1f}] | "
+                     f"{r['p']:.2g} | {mcnemar} | **{shown}** |")
+    return "\n".join(lines) + "\n"
+
+
 def verdict(difference: float, p: float, better: int) -> str:
     """``better`` is +1 where a higher value is the claim (success), -1 where lower is (collision)."""
     if not np.isfinite(p) or p >= ALPHA:

@@ -158,8 +158,13 @@ def cmd_reproduce(args: argparse.Namespace) -> int:
 
 
 def cmd_claims(args: argparse.Namespace) -> int:
-    from .claims import claims, markdown
+    from .claims import against, against_markdown, claims, markdown
 
+    if args.against:
+        found = against(args.results, args.against)
+        print(against_markdown(found))
+        print(f"wrote {args.results}/against-{Path(args.against).resolve().name}.md and .json")
+        return 0
     found = claims(args.results)
     print(markdown(found))
     print(f"wrote {args.results}/claims.md and claims.json")
@@ -238,6 +243,8 @@ def build_parser() -> argparse.ArgumentParser:
     cl = sub.add_parser("claims", help="test the paper's claims on a reproduce output folder: each claim, the "
                         "comparison, the test, its p-value, the verdict (claims.md, claims.json)")
     cl.add_argument("results", metavar="RESULTS_DIR", help="where reproduce wrote table1.json (e.g. results/full)")
+    cl.add_argument("--against", metavar="OTHER_DIR", help="instead: each agent against the same agent of another "
+                    "reproduce output on the same test episodes (another decision interval or preset)")
     cl.set_defaults(func=cmd_claims)
 
     from .human.cli import register as register_human
