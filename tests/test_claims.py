@@ -121,6 +121,10 @@ def test_against_sets_each_agent_against_the_same_agent_of_another_output(tmp_pa
     assert rows[("ours-p1", "test collision %")]["p"] > 0.5
     table = (fine / "against-interval8.md").read_text()
     assert "| primitive | test collision % |" in table and "**higher**" in table and "**not shown**" in table
+    change = next(r for r in found["changes"] if r["metric"] == "test collision %")  # primitive +9.8, ours-p1 0
+    assert change["agent"] == "ours-p1" and change["agent_change"] == pytest.approx(0.0)
+    assert change["difference"] == pytest.approx(9.8) and change["p"] < 1e-4
+    assert "## Each agent's change against primitive's" in table
     unpaired = _folder(tmp_path / "old", {"ours-p1": [5, 6, 4, 5, 6]}, paired=False)
     with pytest.raises(ValueError, match="not the same ones"):
         against(fine, unpaired)

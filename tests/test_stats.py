@@ -50,6 +50,22 @@ def test_welch_finds_a_real_difference_and_rejects_a_null_one_at_about_its_level
     assert false_alarms / 400 < 0.08
 
 
+def test_the_interaction_test_is_welchs_when_one_pair_of_groups_is_constant_and_holds_its_level():
+    rng = np.random.default_rng(5)
+    a1, a2 = rng.normal(14, 2, 10), rng.normal(10, 1, 10)
+    flat = np.full(10, 3.0)  # b1 - b2 = 0 with no variance: the interaction is a1 against a2
+    result = stats.interaction_over_seeds(a1, a2, flat, flat)
+    welch = st.ttest_ind(a1, a2, equal_var=False)
+    assert result["difference"] == pytest.approx(a1.mean() - a2.mean())
+    assert result["p"] == pytest.approx(welch.pvalue)
+    assert (result["low"], result["high"]) == pytest.approx(tuple(welch.confidence_interval(0.95)))
+    both_change = stats.interaction_over_seeds(a1, a2, a1 + 7, a2 + 7)  # the same change: no interaction
+    assert both_change["difference"] == pytest.approx(0.0) and both_change["p"] == pytest.approx(1.0)
+    false_alarms = sum(stats.interaction_over_seeds(*(rng.normal(10, 1, 10) for _ in range(4)))["p"] < 0.05
+                       for _ in range(400))
+    assert false_alarms / 400 < 0.08
+
+
 def test_mcnemar_counts_only_the_discordant_pairs():
     a = [True] * 30 + [False] * 10 + [True] * 5 + [False] * 55
     b = [True] * 30 + [False] * 10 + [False] * 5 + [True] * 0 + [False] * 55

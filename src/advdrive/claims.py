@@ -70,11 +70,27 @@ def against(results_dir: str | Path, other_dir: str | Path) -> dict[str, Any]:
                          "ours": stats.describe([100 * x.mean() for x in a], stats.PERCENT),
                          "other": stats.describe([100 * y.mean() for y in b], stats.PERCENT),
                          **_test_fields(test), "mcnemar": test.get("mcnemar")})
-    found = {"results": str(results_dir), "against": str(other_dir), "alpha": ALPHA, "rows": rows}
+    found = {"results": str(results_dir), "against": str(other_dir), "alpha": ALPHA, "rows": rows,
+             "changes": _changes_against_primitive(mine, theirs)}
     name = f"against-{other_dir.resolve().name}"
     write_text_atomic(results_dir / f"{name}.json", json.dumps(_json_safe(found), indent=2))
     write_text_atomic(results_dir / f"{name}.md", against_markdown(found))
     return found
+
+
+def _changes_against_primitive(mine: dict[str, list], theirs: dict[str, list]) -> list[dict[str, Any]]:
+    """Whether an agent with options changes between the two outputs by more or less than primitive does
+    (where the options help: say, at a finer decision interval): the interaction over the four groups of seeds."""
+    rows = []
+    for agent in (a for a in OURS if all(m in evs for m in (a, "primitive") for evs in (mine, theirs))):
+        for metric in ("collision", "success"):
+            rates = [[100 * np.mean(np.array(e["per_episode"]["outcome"]) == metric) for e in evs[m]]
+                     for m in ("primitive", agent) for evs in (mine, theirs)]
+            test = stats.interaction_over_seeds(*rates)
+            rows.append({"agent": agent, "metric": f"test {metric} %",
+                         "primitive_change": float(np.mean(rates[0]) - np.mean(rates[1])),
+                         "agent_change": float(np.mean(rates[2]) - np.mean(rates[3])), **_test_fields(test)})
+    return rows
 
 
 def against_markdown(found: dict[str, Any]) -> str:
@@ -92,6 +108,17 @@ def against_markdown(found: dict[str, Any]) -> str:
         lines.append(f"| {r['agent']} | {r['metric']} | {stats.format_mean(r['ours'])} | "
                      f"{stats.format_mean(r['other'])} | {r['difference']:+.1f} [{low:+.1f}, {high:+.1f}] | "
                      f"{r['p']:.2g} | {mcnemar} | **{shown}** |")
+    if found.get("changes"):
+        lines += ["", "## Each agent's change against primitive's", "",
+                  "From the other output to this one: primitive's change minus the agent's, in points, with the "
+                  "t-test of this interaction over the four groups of training seeds (Welch-Satterthwaite df). "
+                  "Positive on collisions (negative on success): primitive loses more than the agent does.", "",
+                  "| agent | metric | primitive's change | agent's change | primitive's minus the agent's | p |",
+                  "|---|---|---:|---:|---|---:|"]
+        for r in found["changes"]:
+            low, high = r["interval"]
+            lines.append(f"| {r['agent']} | {r['metric']} | {r['primitive_change']:+.1f} | {r['agent_change']:+.1f} | "
+                         f"{r['difference']:+.1f} [{low:+.1f}, {high:+.1f}] | {r['p']:.2g} |")
     return "\n".join(lines) + "\n"
 
 

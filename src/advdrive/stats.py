@@ -137,6 +137,28 @@ def compare_over_seeds(a: Sequence[float], b: Sequence[float]) -> dict[str, Any]
             "p_permutation": float(permutation.pvalue)}
 
 
+def interaction_over_seeds(a1: Sequence[float], a2: Sequence[float], b1: Sequence[float],
+                           b2: Sequence[float]) -> dict[str, Any]:
+    """``(mean(a1) - mean(a2)) - (mean(b1) - mean(b2))`` over four independent groups of training seeds (how
+    much more one method changes than another between two settings): the t interval and two-sided p-value
+    with Welch-Satterthwaite degrees of freedom, the four groups' variances unpooled (Welch's test when a
+    contrast of two groups)."""
+    groups = [np.asarray(g, dtype=float) for g in (a1, a2, b1, b2)]
+    means = [g.mean() for g in groups]
+    out = {"difference": float((means[0] - means[1]) - (means[2] - means[3])), "n": [int(g.size) for g in groups],
+           "test": "t-test of the interaction, Welch-Satterthwaite df over the four groups of seeds (two-sided)"}
+    if any(g.size < 2 for g in groups):
+        return {**out, "low": math.nan, "high": math.nan, "p": math.nan}
+    parts = [g.var(ddof=1) / g.size for g in groups]
+    se = math.sqrt(sum(parts))
+    if se == 0:
+        return {**out, "low": math.nan, "high": math.nan, "p": math.nan}
+    df = sum(parts) ** 2 / sum(v ** 2 / (g.size - 1) for v, g in zip(parts, groups, strict=True) if v > 0)
+    half = float(st.t.ppf(0.5 + CONFIDENCE / 2, df)) * se
+    p = float(2 * st.t.sf(abs(out["difference"]) / se, df))
+    return {**out, "low": out["difference"] - half, "high": out["difference"] + half, "p": p, "df": float(df)}
+
+
 def mcnemar(a: Sequence[bool], b: Sequence[bool]) -> dict[str, Any]:
     """Exact McNemar test on paired outcomes (the same episodes): a binomial test on the discordant pairs."""
     x, y = np.asarray(a, dtype=bool), np.asarray(b, dtype=bool)
