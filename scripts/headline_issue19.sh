@@ -2,7 +2,7 @@
 # Issue 19's headline runs, 1,000 paired test episodes each, then `advdrive claims`:
 #   scripts/headline_issue19.sh p0.01|p0|p0.005|p0.02     the best coarser learner (preset tuned, interval 8);
 #       the first 5 seeds at p = 0.01 and p = 0 are issue 18's reruns and resume from their runs folders
-#   scripts/headline_issue19.sh i1-p0.01|i1-p0            the best single-step learner on validation episodes
+#   scripts/headline_issue19.sh i1-p0.01|i1-p0|i1-p0.005|i1-p0.02   the best single-step learner on validation episodes
 #       so far for every agent (docs/single-step.md: arm tuned_i1_nstep24_gamma9987_slow_al_eps8, the tuned preset
 #       with --hp on top; H10's falling learning rate is left out until it is validated per agent)
 #   scripts/headline_issue19.sh i1trust-p0|i1trust-p0.01   the same, with H15's learner (H10's falling rate and a
@@ -16,8 +16,8 @@ case $1 in
   p0.01) args=(--seeds 10 --runs runs/rerun18) ;;
   p0) args=(--seeds 10 --set adversary_lane_change_prob=0 --runs runs/rerun18-p0) ;;
   p0.005|p0.02) args=(--seeds 5 --set adversary_lane_change_prob=${1#p} --runs runs/headline-$1) ;;
-  i1-p0.01|i1-p0) prob=${1#i1-p}
-     args=(--seeds 10 --set adversary_lane_change_prob=$prob --runs runs/headline-$1 --hp decision_interval=1
+  i1-p0.01|i1-p0|i1-p0.005|i1-p0.02) prob=${1#i1-p}; seeds=10; case $prob in 0.005|0.02) seeds=5 ;; esac
+     args=(--seeds $seeds --set adversary_lane_change_prob=$prob --runs runs/headline-$1 --hp decision_interval=1
            --hp n_step=24 --hp gamma=0.99874 --hp train_frequency=32 --hp target_update_steps=800
            --hp advantage_alpha=0.9 --hp epsilon_start=0.0125 --hp epsilon_end=0.0025) ;;
   i1trust-p0.01|i1trust-p0) prob=${1#i1trust-p}  # H15's learner for the agents with a planner, H9's for primitive
@@ -26,7 +26,7 @@ case $1 in
      args=(--seeds 10 --set adversary_lane_change_prob=$prob --runs runs/headline-i1-p$prob --hp decision_interval=1
            --hp n_step=24 --hp gamma=0.99874 --hp train_frequency=32 --hp target_update_steps=800
            --hp advantage_alpha=0.9 --hp epsilon_start=0.0125 --hp epsilon_end=0.0025 "${trust[@]}") ;;
-  *) echo "usage: $0 p0.01|p0|p0.005|p0.02|i1-p0.01|i1-p0|i1trust-p0.01|i1trust-p0" >&2; exit 2 ;;
+  *) echo "usage: $0 p0.01|p0|p0.005|p0.02|i1-p0.01|i1-p0|i1-p0.005|i1-p0.02|i1trust-p0.01|i1trust-p0" >&2; exit 2 ;;
 esac
 case $1 in i1-*) out=results/headline/interval1-${1#i1-} ;; i1trust-*) out=results/headline/interval1-trust-${1#i1trust-} ;;
   *) out=results/headline/interval8-$1 ;; esac
