@@ -74,7 +74,8 @@ def test_every_ablation_arm_builds_valid_specs():
 
     for arm in ablation.ARMS:
         options = ablation.arm_options(arm)
-        agents = ["ours-p1"] if options["dqn"].get("option_prior") else ["ours-p1", "primitive"]  # planners only
+        planner_only = options["dqn"].get("option_prior") or options["dqn"].get("option_bonus")
+        agents = ["ours-p1"] if planner_only else ["ours-p1", "primitive"]
         specs = make_specs(agents, [0], [0.0], train_episodes=10, test_episodes=5, split="validation", **options)
         assert all(s.dqn_config() for s in specs)
     assert set(ablation.DEFAULT_ARMS.split(",")) <= set(ablation.ARMS)
