@@ -20,6 +20,7 @@ from pathlib import Path
 from advdrive.files import write_text_atomic
 from advdrive.research.ablation import ARMS, DEFAULT_ARMS, arm_options, markdown, restate, summarise
 from advdrive.sweep import LocalBackend, make_specs, run_sweep
+from advdrive.sweep.carry import keep, restore
 
 
 def main() -> None:
@@ -33,6 +34,8 @@ def main() -> None:
     parser.add_argument("--workers", type=int, default=2)
     parser.add_argument("--runs", default="runs/learner")
     parser.add_argument("--out", default="results/learner")
+    parser.add_argument("--kept", help="where finished jobs are kept for another machine (advdrive.sweep.carry; "
+                        "default results/carried/<RUNS' name>); restored before, kept after each arm")
     parser.add_argument("--restate", action="store_true",
                         help="rewrite OUT/summary.* from its per-seed values with the current statistics; run nothing")
     args = parser.parse_args()
@@ -46,6 +49,9 @@ def main() -> None:
     if unknown:
         raise SystemExit(f"unknown arm(s) {unknown}; choose from {sorted(ARMS)}")
     runs, out = Path(args.runs), Path(args.out)
+    kept = Path(args.kept or Path("results/carried") / runs.name)
+    if kept.is_dir():  # a fresh machine: the finished jobs come back, the rest trains
+        print(f"restored {restore(kept, runs)} file(s) from {kept}", flush=True)
     specs_of = {arm: make_specs(args.methods.split(","), list(range(args.seeds)),
                                 [float(p) for p in args.probs.split(",")], train_episodes=args.episodes,
                                 test_episodes=args.test_episodes, split="validation", **arm_options(arm))
@@ -58,6 +64,7 @@ def main() -> None:
         for job_id, failure in report.failed.items():
             print(f"  FAILED {job_id}: {failure.error}", flush=True)
         write_summary(runs, out, args)
+        keep(runs, kept)
     if not arms:  # --arms "": summarise what RUNS holds
         write_summary(runs, out, args)
 
