@@ -12,13 +12,13 @@ Both layouts are known: a sweep's run of job ``<id>`` is ``FOLDER/runs/<id>/``, 
 from __future__ import annotations
 
 import gzip
-import json
 import shutil
 from pathlib import Path
 
 from ..agents.checkpoint import SELECTED_FILE, SELECTION_FILE
 from ..files import write_file_atomic
 from ..ledger import LEDGER_FILE
+from .runner import read_result_file
 
 LIGHT_FILES = ("config.json", SELECTION_FILE, SELECTED_FILE, LEDGER_FILE)  # copied as they are
 LOG_FILE = "episodes.csv"  # copied gzipped: the training log, a few hundred kB a run
@@ -26,14 +26,7 @@ LOG_FILE = "episodes.csv"  # copied gzipped: the training log, a few hundred kB 
 
 def _finished_results(folder: Path) -> list[Path]:
     """Result files that parse: a job is finished exactly when its result does."""
-    finished = []
-    for path in sorted((folder / "results").rglob("*.json")):
-        try:
-            if isinstance(json.loads(path.read_text()), dict):
-                finished.append(path)
-        except (OSError, UnicodeDecodeError, json.JSONDecodeError):
-            continue
-    return finished
+    return [path for path in sorted((folder / "results").rglob("*.json")) if read_result_file(path) is not None]
 
 
 def _run_of(folder: Path, job_id: str) -> Path | None:

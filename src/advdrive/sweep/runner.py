@@ -51,8 +51,13 @@ class SweepReport:
 
 def read_result(out: Path, spec: JobSpec) -> dict[str, Any] | None:
     """The job's result, or None when it has none (a file that does not parse counts as none)."""
+    return read_result_file(result_path(out, spec))
+
+
+def read_result_file(path: Path) -> dict[str, Any] | None:
+    """A result file's contents, or None where it does not parse (a job killed while it was written)."""
     try:
-        result = json.loads(result_path(out, spec).read_text())
+        result = json.loads(Path(path).read_text())
     except (OSError, UnicodeDecodeError, json.JSONDecodeError):
         return None
     return result if isinstance(result, dict) else None
