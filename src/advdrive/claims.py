@@ -63,8 +63,7 @@ def against(results_dir: str | Path, other_dir: str | Path) -> dict[str, Any]:
             raise ValueError(f"{results_dir} and {other_dir}: {agent}'s test episodes are not the same ones; "
                              "compare outputs made on the same test episodes (the same --test-episodes)")
         for metric in ("collision", "success"):
-            a, b = ([np.array(e["per_episode"]["outcome"]) == metric for e in evs]
-                    for evs in (mine[agent], theirs[agent]))
+            a, b = ([_ended_in(e, metric) for e in evs] for evs in (mine[agent], theirs[agent]))
             test = stats.compare_learners(a, b)
             rows.append({"agent": agent, "metric": f"test {metric} %",
                          "ours": stats.describe([100 * x.mean() for x in a], stats.PERCENT),
@@ -78,13 +77,18 @@ def against(results_dir: str | Path, other_dir: str | Path) -> dict[str, Any]:
     return found
 
 
+def _ended_in(evaluation: dict[str, Any], outcome: str) -> np.ndarray:
+    """Per test episode of one seed's evaluation, whether it ended in ``outcome``."""
+    return np.array(evaluation["per_episode"]["outcome"]) == outcome
+
+
 def _changes_against_primitive(mine: dict[str, list], theirs: dict[str, list]) -> list[dict[str, Any]]:
     """Whether an agent with options changes between the two outputs by more or less than primitive does
     (where the options help: say, at a finer decision interval): the interaction over the four groups of seeds."""
     rows = []
     for agent in (a for a in OURS if all(m in evs for m in (a, "primitive") for evs in (mine, theirs))):
         for metric in ("collision", "success"):
-            rates = [[100 * np.mean(np.array(e["per_episode"]["outcome"]) == metric) for e in evs[m]]
+            rates = [[100 * np.mean(_ended_in(e, metric)) for e in evs[m]]
                      for m in ("primitive", agent) for evs in (mine, theirs)]
             test = stats.interaction_over_seeds(*rates)
             rows.append({"agent": agent, "metric": f"test {metric} %",
@@ -184,8 +188,8 @@ def _test_rows(evaluations: dict[str, list[dict[str, Any]]], ours: str, other: s
     over seeds, with McNemar over the episode pairs beside it)."""
     out = []
     for metric, better in (("collision", -1), ("success", 1)):
-        mine = [np.array(e["per_episode"]["outcome"]) == metric for e in evaluations[ours]]
-        theirs = [np.array(e["per_episode"]["outcome"]) == metric for e in evaluations[other]]
+        mine = [_ended_in(e, metric) for e in evaluations[ours]]
+        theirs = [_ended_in(e, metric) for e in evaluations[other]]
         row = {"claim": 2, "statement": f"{'fewer collisions' if better < 0 else 'more successes'} than "
                f"{other} at test", "comparison": f"{ours} vs {other}", "metric": f"test {metric} %",
                "ours": stats.describe([100 * m.mean() for m in mine], stats.PERCENT),
