@@ -186,6 +186,26 @@ def test_robustness_across_outputs_has_a_point_per_method_and_probability(tiny, 
     assert code != 0 and "one folder per probability" in capsys.readouterr().err
 
 
+def test_robustness_of_two_intervals_draws_each_agent_per_interval_and_each_planner_once(tiny, tmp_path):
+    from advdrive.across import write_robustness
+
+    out, table = tiny
+    coarse = _another_output(out, tmp_path, "i8", interval=8)
+    rows = write_robustness([out, coarse], tmp_path / "both.png")
+    learners = sorted(table["learners"])
+    assert sorted((r["method"], r["decision_interval"]) for r in rows if r["method"] in learners) == sorted(
+        (m, i) for m in learners for i in (1, 8))
+    planners = [r for r in rows if r["method"] not in learners]
+    assert sorted(r["method"] for r in planners) == ["p1", "p2", "p3"]
+    assert all(r["decision_interval"] is None and r["results"] == str(out) for r in planners)
+    csv_rows = list(csv.DictReader(open(tmp_path / "both.csv")))
+    assert {r["decision_interval"] for r in csv_rows if r["method"] == "p3"} == {""}
+    assert {r["decision_interval"] for r in csv_rows if r["method"] == "primitive"} == {"1", "8"}
+    assert matplotlib.image.imread(tmp_path / "both.png").shape[2] in (3, 4)
+    with pytest.raises(ValueError, match="decision interval 8: give one folder per probability"):
+        write_robustness([coarse, _another_output(out, tmp_path, "i8-again", interval=8)], tmp_path / "x.png")
+
+
 def test_figure2_per_interval_draws_a_column_per_output_and_refuses_mixed_intervals(tiny, tmp_path, capsys):
     from advdrive.across import write_figure2_by_interval
     from advdrive.cli import main

@@ -16,19 +16,26 @@ from .files import save_figure_atomic, write_text_atomic
 
 
 def robustness_rows(results_dirs: list[Path]) -> list[dict[str, Any]]:
-    """Per method and probability: collision and success over seeds (mean, 95% t interval), as the sweep's
-    summary rows hold them. Two folders at one probability are refused: they would be two points at one x."""
+    """Per method, probability and decision interval: collision and success over seeds (mean, 95% t
+    interval), as the sweep's summary rows hold them. Outputs of several intervals may share a probability
+    (16 ms against 128 ms on one plot); a planner, which does not learn, is drawn once per probability, from
+    the first folder. Two folders at one probability and interval are refused: two points at one x."""
     rows, seen = [], {}
     for folder in results_dirs:
         table = read_results_json(Path(folder) / "table1.json")
         prob = float(table["scenario"]["adversary_lane_change_prob"])
-        if prob in seen:
-            raise ValueError(f"{folder} and {seen[prob]} are both at adversary probability {prob:g}: give one "
-                             "folder per probability")
-        seen[prob] = folder
+        interval = decision_interval_of(table, folder) if table.get("learners") else None
+        if (prob, interval) in seen:
+            raise ValueError(f"{folder} and {seen[prob, interval]} are both at adversary probability {prob:g}"
+                             f"{'' if interval is None else f' and decision interval {interval}'}: give one folder "
+                             "per probability (and decision interval)")
+        planners_drawn = any(p == prob for p, _ in seen)
+        seen[prob, interval] = folder
         for method, row in table["methods"].items():
-            if "over_seeds" in row:  # the human row has no seeds
+            learns = method in table.get("learners", {})
+            if "over_seeds" in row and (learns or not planners_drawn):  # the human row has no seeds
                 rows.append({"method": method, "adversary_prob": prob, "results": str(folder),
+                             "decision_interval": interval if learns else None,
                              "collision": row["over_seeds"]["collision"], "success": row["over_seeds"]["success"]})
     return sorted(rows, key=lambda r: r["adversary_prob"])
 
@@ -36,12 +43,13 @@ def robustness_rows(results_dirs: list[Path]) -> list[dict[str, Any]]:
 def robustness_csv(rows: list[dict[str, Any]]) -> str:
     buf = io.StringIO()
     w = csv.writer(buf)
-    w.writerow(["method", "adversary_prob", "metric", "seeds", "mean", "low95", "high95", "results"])
+    w.writerow(["method", "adversary_prob", "metric", "seeds", "mean", "low95", "high95", "results",
+                "decision_interval"])
     for r in rows:
         for metric in ("collision", "success"):
             c = r[metric]
             w.writerow([r["method"], r["adversary_prob"], metric, c["n"], c["mean"], c["mean_low"], c["mean_high"],
-                        r["results"]])
+                        r["results"], "" if r.get("decision_interval") is None else r["decision_interval"]])
     return buf.getvalue()
 
 

@@ -113,17 +113,22 @@ def _colours(methods: list[str]) -> dict[str, str]:
 
 
 def robustness_figure(summary: dict[str, Any], path: Path) -> None:
-    """Collision and success against p: a line per method (mean over seeds), a band for its 95% interval."""
+    """Collision and success against p: a line per method (mean over seeds), a band for its 95% interval;
+    where the rows hold learners at several decision intervals, a line style per interval."""
     plt = _pyplot()
     fig, axes = plt.subplots(1, 2, figsize=(11, 4), constrained_layout=True)
-    methods = list(dict.fromkeys(r["method"] for r in summary["rows"]))
-    colours = _colours(methods)
-    for method in methods:
-        rows = [r for r in summary["rows"] if r["method"] == method and r["collision"]["n"]]
+    lines = list(dict.fromkeys((r["method"], r.get("decision_interval")) for r in summary["rows"]))
+    colours = _colours([method for method, _ in lines])
+    intervals = sorted({i for _, i in lines if i is not None}, reverse=True)
+    styles = dict(zip(intervals, ("o-", "s--", "^:", "v-."), strict=False))
+    for method, interval in lines:
+        rows = [r for r in summary["rows"] if (r["method"], r.get("decision_interval")) == (method, interval)
+                and r["collision"]["n"]]
         p = [r["adversary_prob"] for r in rows]
+        label = method if len(intervals) < 2 or interval is None else f"{method}, {16 * interval} ms"
         for ax, metric in zip(axes, ("collision", "success"), strict=True):
             mean = [r[metric]["mean"] for r in rows]
-            ax.plot(p, mean, "o-", color=colours[method], label=method)
+            ax.plot(p, mean, styles.get(interval, "o-"), color=colours[method], label=label)
             ax.fill_between(p, [_or_nan(r[metric]["mean_low"]) for r in rows],
                             [_or_nan(r[metric]["mean_high"]) for r in rows],
                             color=colours[method], alpha=0.15, lw=0)
