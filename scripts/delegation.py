@@ -4,6 +4,7 @@ result under the runs folders given, the models that *delegate* (own switch unde
 decisions) against the rest, and one row per model.
 
     .venv/bin/python scripts/delegation.py runs/learner19 runs/learner19-10k --out results/learner19/delegation.md
+    .venv/bin/python scripts/delegation.py --tests results/headline/interval1-trust-p0   # a final table's models
 """
 
 from __future__ import annotations
@@ -12,18 +13,23 @@ import argparse
 from pathlib import Path
 
 from advdrive.files import write_text_atomic
-from advdrive.research.delegation import groups_markdown, models
+from advdrive.research.delegation import groups_markdown, models, tested_models
 
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    parser.add_argument("runs", nargs="+", type=Path)
+    parser.add_argument("runs", nargs="+", type=Path,
+                        help="runs folders of learner ablations, or with --tests folders `advdrive reproduce` wrote")
+    parser.add_argument("--tests", action="store_true", help="read the test episodes of reproduce outputs")
     parser.add_argument("--under", type=float, default=0.005, help="own-switch share below which a model delegates")
     parser.add_argument("--out", type=Path)
     args = parser.parse_args()
-    rows = models(args.runs)
-    head = [f"# Delegation of lane changes ({len(rows)} validation models; `scripts/delegation.py`)", "",
-            "Models of one training seed under different arms are not independent, so the p-values overstate.", "",
+    rows = tested_models(args.runs) if args.tests else models(args.runs)
+    split = "test" if args.tests else "validation"
+    head = [f"# Delegation of lane changes ({len(rows)} models on {split} episodes; `scripts/delegation.py`)", "",
+            ("Every model is its own training run; the seeds of ours-p1 and ours-p3 share their training episodes."
+             if args.tests else
+             "Models of one training seed under different arms are not independent, so the p-values overstate."), "",
             *groups_markdown(rows, args.under)]
     lines = [*head, "",
              "| runs | arm | agent | p | seed | interval | own switch % | planner % | collision % |",

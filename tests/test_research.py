@@ -318,3 +318,24 @@ def test_delegation_splits_the_models_by_their_own_switches_and_tests_the_groups
     assert one.startswith("| 1, 0 | 3 models, mean 0.20 (0.0 to 0.4) | 3 models, mean 5.00 (4.0 to 6.0) | ")
     assert float(one.split("|")[-2]) == pytest.approx(0.1)  # exact Mann-Whitney, 3 against 3, no overlap: 2 / 20
     assert eight == "| 8, 0 | 1 models, mean 0.00 (0.0 to 0.0) | none |  |"
+
+
+def test_delegation_reads_a_final_tables_models_from_its_evaluations(tmp_path):
+    from advdrive.research.delegation import tested_models
+
+    def evaluation(agent, seed, own_switch, collision):
+        planner = {"ours-p1": "p1", "ours-p3": "p3", "primitive": "none"}[agent]
+        return {"chosen_actions": {"accelerate": 0.4, "switch right": own_switch, planner: 0.6 - own_switch},
+                "config": {"adversary_lane_change_prob": 0.0},
+                "policy_settings": {"seed": seed, "decision_interval": 1},
+                "rates": {"collision": {"rate": collision / 100}}}
+
+    (tmp_path / "evaluations.json").write_text(json.dumps({
+        "ours-p1": [evaluation("ours-p1", 0, 0.0, 0.0), evaluation("ours-p1", 1, 0.01, 5.7)],
+        "primitive": [evaluation("primitive", 0, 0.2, 3.0)], "p1": [evaluation("ours-p1", 0, 0.0, 0.0)]}))
+    rows = tested_models([tmp_path])
+    assert [(r["agent"], r["seed"], r["arm"], r["collision"]) for r in rows] == [
+        ("ours-p1", 0, "test", 0.0), ("ours-p1", 1, "test", 5.7)]  # agents with a planner option only
+    assert rows[1]["own_switch"] == 0.01 and rows[1]["planner"] == pytest.approx(0.59)
+    with pytest.raises(ValueError, match="cannot read it"):
+        tested_models([tmp_path / "missing"])

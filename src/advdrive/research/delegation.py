@@ -2,7 +2,8 @@
 (docs/single-step.md, seventh round): from the validation results of learner ablation arms, each ours-p1 /
 ours-p3 model's share of greedy decisions that were its own switch right, and per decision interval and
 adversary probability, the models that *delegate* (own switch under a threshold) against the rest, with a
-two-sided Mann-Whitney test. It trains and tests nothing."""
+two-sided Mann-Whitney test; and the same rows for the test episodes of an ``advdrive reproduce`` output,
+to describe a final table (nothing is chosen on them). It trains and tests nothing."""
 
 from __future__ import annotations
 
@@ -11,6 +12,7 @@ from pathlib import Path
 import numpy as np
 from scipy import stats
 
+from ..experiment import read_results_json
 from .ablation import validation_results
 
 
@@ -24,10 +26,25 @@ def models(folders: list[Path]) -> list[dict]:
     return rows
 
 
+def tested_models(folders: list[Path]) -> list[dict]:
+    """One row per training seed of an agent with a planner option, from each ``advdrive reproduce`` output's
+    ``evaluations.json`` (its test episodes; arm ``test``)."""
+    rows = []
+    for folder in folders:
+        for agent, evaluations in read_results_json(folder / "evaluations.json").items():
+            rows += [_row(folder, "test", agent, e["config"]["adversary_lane_change_prob"],
+                          e["policy_settings"]["seed"], e) for e in evaluations if agent.startswith("ours-")]
+    return rows
+
+
 def _model(folder: Path, arm: str, result: dict) -> dict:
-    evaluation, actions = result["evaluation"], result["evaluation"]["chosen_actions"]
-    return {"arm": arm, "runs": str(folder), "agent": result["spec"]["method"],
-            "p": result["spec"]["adversary_prob"], "seed": result["spec"]["seed"],
+    spec = result["spec"]
+    return _row(folder, arm, spec["method"], spec["adversary_prob"], spec["seed"], result["evaluation"])
+
+
+def _row(folder: Path, arm: str, agent: str, p: float, seed: int, evaluation: dict) -> dict:
+    actions = evaluation["chosen_actions"]
+    return {"arm": arm, "runs": str(folder), "agent": agent, "p": p, "seed": seed,
             "interval": evaluation["policy_settings"]["decision_interval"], "own_switch": actions["switch right"],
             "planner": sum(v for k, v in actions.items() if k.startswith("p")),
             "collision": 100 * evaluation["rates"]["collision"]["rate"]}
