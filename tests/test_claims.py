@@ -65,6 +65,17 @@ def test_a_difference_within_the_noise_is_not_shown(tmp_path):
     assert row["verdict"] == "not shown" and row["p"] > 0.3
 
 
+def test_seeds_that_all_match_the_planner_have_no_test_and_the_table_says_so(tmp_path):
+    """Every seed and the planner without a collision (p = 0 at its best): no spread, so no t-test, and the
+    tables print "—" where a p-value would be, not nan."""
+    found = claims(_folder(tmp_path, {"ours-p3": [0, 0, 0, 0, 0], "p3": [0]}))
+    row = next(c for c in found["claims"] if c["comparison"] == "ours-p3 vs p3" and c["metric"] == "test collision %")
+    assert row["verdict"] == "not shown" and np.isnan(row["p"]) and row["mcnemar"]["p"] == 1.0
+    text = (tmp_path / "claims.md").read_text()
+    assert "nan" not in text and "| paired over the shared episodes, t-test over training seeds (two-sided); " \
+        "McNemar p = 1 | — | **not shown** |" in text and "p = —" in text
+
+
 def test_episodes_that_were_not_shared_get_no_paired_test(tmp_path):
     """Results made before paired episodes (no per-episode seeds): a planner is compared as a fixed rate."""
     found = claims(_folder(tmp_path, {"ours-p1": [4, 6, 5, 7, 3], "p3": [40]}, paired=False))

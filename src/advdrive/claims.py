@@ -111,7 +111,7 @@ def against_markdown(found: dict[str, Any]) -> str:
         mcnemar = f"{r['mcnemar']['p']:.2g}" if r.get("mcnemar") else "—"
         lines.append(f"| {r['agent']} | {r['metric']} | {stats.format_mean(r['ours'])} | "
                      f"{stats.format_mean(r['other'])} | {r['difference']:+.1f} [{low:+.1f}, {high:+.1f}] | "
-                     f"{r['p']:.2g} | {mcnemar} | **{shown}** |")
+                     f"{_p(r['p'])} | {mcnemar} | **{shown}** |")
     if found.get("changes"):
         lines += ["", "## Each agent's change against primitive's", "",
                   "From the other output to this one: primitive's change minus the agent's, in points, with the "
@@ -122,7 +122,7 @@ def against_markdown(found: dict[str, Any]) -> str:
         for r in found["changes"]:
             low, high = r["interval"]
             lines.append(f"| {r['agent']} | {r['metric']} | {r['primitive_change']:+.1f} | {r['agent_change']:+.1f} | "
-                         f"{r['difference']:+.1f} [{low:+.1f}, {high:+.1f}] | {r['p']:.2g} |")
+                         f"{r['difference']:+.1f} [{low:+.1f}, {high:+.1f}] | {_p(r['p'])} |")
     return "\n".join(lines) + "\n"
 
 
@@ -256,8 +256,8 @@ def markdown(found: dict[str, Any]) -> str:
     lines = [f"# The paper's claims on `{found['results']}`", "",
              f"{found['seeds']} training seed(s) per agent, preset {found['preset'] or '(not recorded)'}; results made "
              f"by {_made_by(code)}. Each row: our mean over seeds "
-             "[95% t interval], the other's, the difference [95% interval], the test and its p-value; verdict at "
-             f"p < {ALPHA}.", "",
+             "[95% t interval], the other's, the difference [95% interval], the test and its p-value (— where there "
+             f"is no test: one seed, or the same value in every seed); verdict at p < {ALPHA}.", "",
              "| claim | comparison | metric | ours | other | difference | test | p | verdict |",
              "|---:|---|---|---|---|---|---|---:|---|"]
     lines += [_row(c) for c in found["claims"]]
@@ -271,7 +271,7 @@ def markdown(found: dict[str, Any]) -> str:
                   "| ahead on both |", "|---|---|---|---|"]
         for a in ahead:
             cells = [f"{stats.format_mean(r['ours'])} / {stats.format_mean(r['other'])}, {r['difference']:+.1f} "
-                     f"[{r['interval'][0]:+.1f}, {r['interval'][1]:+.1f}], p = {r['p']:.2g}" for r in a["rows"]]
+                     f"[{r['interval'][0]:+.1f}, {r['interval'][1]:+.1f}], p = {_p(r['p'])}" for r in a["rows"]]
             lines.append(f"| {a['agent']} | {cells[0]} | {cells[1]} | **{'yes' if a['ahead'] else 'no'}** |")
     return "\n".join(lines) + "\n"
 
@@ -284,7 +284,12 @@ def _row(c: dict[str, Any]) -> str:
         extra += f"; P(improvement) = {poi['value']:.2f} [{poi['interval'][0]:.2f}, {poi['interval'][1]:.2f}]"
     return (f"| {c['claim']} | {c['comparison']} | {c['metric']} | {stats.format_mean(c['ours'])} | "
             f"{stats.format_mean(c['other'])} | {c['difference']:+.1f} [{low:+.1f}, {high:+.1f}] | "
-            f"{c['test']}{extra} | {c['p']:.2g} | **{c['verdict']}** |")
+            f"{c['test']}{extra} | {_p(c['p'])} | **{c['verdict']}** |")
+
+
+def _p(p: float) -> str:
+    """A p-value for a table; "—" where there is no test (one seed, or the same value in every seed)."""
+    return f"{p:.2g}" if np.isfinite(p) else "—"
 
 
 def _made_by(code: dict[str, Any]) -> str:
