@@ -218,7 +218,7 @@ def test_summary_files_and_figures(local_sweep, tmp_path):
     assert "| p1 | 0.02 | 2 |" in md and "| ours-p1 | 0 | 2 |" in md
     assert len((out / "summary.csv").read_text().splitlines()) == 1 + 4 * 5
     assert json.loads((out / "summary.json").read_text())["statistics"]["resamples"] == 10_000
-    assert matplotlib.image.imread(out / "robustness.png").shape[:2] == (480, 1320)
+    assert matplotlib.image.imread(out / "robustness.png").shape[:2] == (480, 1500)
     assert matplotlib.image.imread(out / "learning_curves.png").shape[1] == 2 * 540
     curves = (out / "learning_curves.csv").read_text().splitlines()
     assert curves[0].startswith("method,adversary_prob,episodes,seeds,collision_mean")

@@ -116,7 +116,7 @@ def robustness_figure(summary: dict[str, Any], path: Path) -> None:
     """Collision and success against p: a line per method (mean over seeds), a band for its 95% interval;
     where the rows hold learners at several decision intervals, a line style per interval."""
     plt = _pyplot()
-    fig, axes = plt.subplots(1, 2, figsize=(11, 4), constrained_layout=True)
+    fig, axes = plt.subplots(1, 2, figsize=(12.5, 4), layout="constrained")
     lines = list(dict.fromkeys((r["method"], r.get("decision_interval")) for r in summary["rows"]))
     colours = _colours([method for method, _ in lines])
     intervals = sorted({i for _, i in lines if i is not None}, reverse=True)
@@ -136,7 +136,7 @@ def robustness_figure(summary: dict[str, Any], path: Path) -> None:
         ax.set(xlabel="adversary lane-change probability per step", ylabel=LABELS[metric],
                title=f"{metric.capitalize()} (mean over seeds, 95% t interval)")
         ax.grid(alpha=0.3)
-        ax.legend()
+    fig.legend(*axes[0].get_legend_handles_labels(), loc="outside right upper", fontsize=8)  # off the lines
     save_figure_atomic(fig, path)
 
 
