@@ -18,7 +18,7 @@ import time
 from pathlib import Path
 
 from advdrive.files import write_text_atomic
-from advdrive.research.ablation import ARMS, DEFAULT_ARMS, arm_options, markdown, restate, summarise
+from advdrive.research.ablation import ARMS, DEFAULT_ARMS, REFERENCE, arm_options, markdown, restate, summarise
 from advdrive.sweep import LocalBackend, make_specs, run_sweep
 from advdrive.sweep.carry import keep, restore
 
@@ -36,6 +36,9 @@ def main() -> None:
     parser.add_argument("--out", default="results/learner")
     parser.add_argument("--kept", help="where finished jobs are kept for another machine (advdrive.sweep.carry; "
                         "default results/carried/<RUNS' name>); restored before, kept after each arm")
+    parser.add_argument("--references", type=Path,
+                        help="an earlier summary.json: its rows of the arms RUNS' arms are set against, where RUNS "
+                        "lacks them (their runs are gone), join the summary first; compared over seeds")
     parser.add_argument("--restate", action="store_true",
                         help="rewrite OUT/summary.* from its per-seed values with the current statistics; run nothing")
     args = parser.parse_args()
@@ -70,7 +73,11 @@ def main() -> None:
 
 
 def write_summary(runs: Path, out: Path, args: argparse.Namespace) -> None:
-    summary = summarise(runs, [a for a in ARMS if (runs / a).is_dir()])
+    arms = [a for a in ARMS if (runs / a).is_dir()]
+    wanted = {REFERENCE.get(a, "baseline") for a in arms} - set(arms)
+    references = ([r for r in json.loads(args.references.read_text())["rows"] if r["arm"] in wanted]
+                  if args.references else [])
+    summary = summarise(runs, arms, references)
     write_text_atomic(out / "summary.json", json.dumps(summary, indent=2))
     write_text_atomic(out / "summary.md", markdown(summary, args.episodes, args.test_episodes))
 

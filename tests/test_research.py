@@ -2,6 +2,7 @@
 causes, and the ablation's arms and summary."""
 
 import json
+import shutil
 
 import numpy as np
 import pytest
@@ -118,6 +119,13 @@ def test_arms_that_met_the_same_episodes_get_a_mcnemar_test_against_their_refere
     assert "Welch" in test["test"] and test["difference"] == pytest.approx(40.0)
     assert test["mcnemar"]["only_a"] == 12 and test["mcnemar"]["only_b"] == 0  # nested collisions: none the other way
     assert i1["vs_baseline"]["success"]["difference"] == pytest.approx(-40.0)
+
+    # the reference's runs gone, its rows from the earlier summary: the same difference, over seeds only
+    shutil.rmtree(tmp_path / "tuned")
+    earlier = [tuned]
+    _, i1_alone = ablation.summarise(tmp_path, ["tuned_i1"], references=earlier)["rows"]
+    test = i1_alone["vs_baseline"]["collision"]
+    assert test["difference"] == pytest.approx(40.0) and "mcnemar" not in test and i1_alone["reference"] == "tuned"
 
 
 def test_a_restated_summary_has_t_intervals_and_each_arm_against_its_baseline():

@@ -176,10 +176,11 @@ def validation_results(runs: Path, arm: str) -> dict[tuple[str, float], list[dic
     return {cell: sorted(results, key=lambda r: r["spec"]["seed"]) for cell, results in by_cell.items()}
 
 
-def summarise(runs: Path, arms: list[str]) -> dict:
+def summarise(runs: Path, arms: list[str], references: list[dict] = ()) -> dict:
     """Every finished job of every arm so far (all probabilities run, whichever call ran them); each
-    arm against its reference (:func:`with_comparisons`)."""
-    rows, outcomes = [], {}
+    arm against its reference (:func:`with_comparisons`). ``references``: rows of an earlier summary whose
+    runs are gone, put first to be compared against (over seeds: no per-episode outcomes)."""
+    rows, outcomes = list(references), {}
     for arm in arms:
         by_cell = validation_results(runs, arm)
         interval = ARMS[arm].get("decision_interval", DQNConfig().decision_interval)
