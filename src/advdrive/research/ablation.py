@@ -130,6 +130,11 @@ ARMS |= {
     "tuned_no_nstep": _tuned(n_step=1),
     "tuned_no_select": _tuned(snapshot_every=0),
 }
+# claim 1's control at 16 ms, p = 0: is it the option or the prior of trust that learns faster? H10's learner with
+# and without the prior, trained 1,000 episodes with exploration over all of them, which is the first 1,000
+# episodes of a 10,000-episode run's schedule (epsilon decays over 10% of the episodes)
+ARMS |= {f"{arm}_first1k": {**ARMS[arm], "exploration_fraction": 1.0}
+         for arm in ("tuned_i1_nstep24_gamma9987_slow_al_eps8_lr", "tuned_i1_nstep24_gamma9987_slow_al_eps8_lr_trust")}
 # the arm each arm is set against (the paper's preset unless named here): at 16 ms, the tuned learner at interval 8,
 # the target to match
 REFERENCE = {arm: "tuned" for arm in ARMS if arm.startswith(("tuned_i", "tuned_no_"))}
