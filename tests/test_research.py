@@ -347,3 +347,18 @@ def test_delegation_reads_a_final_tables_models_from_its_evaluations(tmp_path):
     assert rows[1]["own_switch"] == 0.01 and rows[1]["planner"] == pytest.approx(0.59)
     with pytest.raises(ValueError, match="cannot read it"):
         tested_models([tmp_path / "missing"])
+
+
+def test_early_training_rates_count_each_seeds_first_episodes_once(tmp_path):
+    from advdrive.research.early import early_rates
+
+    def log(arm, agent, seed, outcomes):
+        path = tmp_path / arm / "runs" / agent / "p0" / f"seed{seed}" / "episodes.csv"
+        path.parent.mkdir(parents=True)
+        path.write_text("episode,outcome\n" + "".join(f"{i},{o}\n" for i, o in outcomes))
+
+    log("a", "ours-p1", 0, [(0, "collision"), (1, "success"), (2, "success"), (3, "success"), (4, "collision")])
+    log("a", "ours-p1", 1, [(0, "collision"), (0, "collision"), (1, "collision"), (2, "success"), (3, "success")])
+    log("a", "primitive", 0, [(0, "collision"), (1, "success")])  # not 4 episodes yet: left out
+    rates = early_rates(tmp_path, episodes=4)
+    assert rates == {("a", "ours-p1", "p0"): [25.0, 50.0]}  # episode 4 is past the window; the repeated 0 once

@@ -1,0 +1,52 @@
+"""Claim 1 on learner ablation arms: each seed's training collision rate over its first ``--episodes``
+training episodes (from its ``episodes.csv``), per arm, agent and p, and the comparisons asked for, Welch over
+seeds (docs/single-step.md, ninth round). It trains and tests nothing.
+
+    .venv/bin/python scripts/early_training.py runs/learner19-ctl --episodes 1000 \\
+        --compare ARM:ours-p1,ARM:primitive --compare ARM_TRUST:ours-p1,ARM:ours-p1 --out results/learner19-ctl/early.md
+"""
+
+from __future__ import annotations
+
+import argparse
+from pathlib import Path
+
+from advdrive.files import write_text_atomic
+from advdrive.research.early import early_rates
+from advdrive.stats import PERCENT, compare_over_seeds, describe, format_mean
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser.add_argument("runs", type=Path)
+    parser.add_argument("--episodes", type=int, default=1000)
+    parser.add_argument("--prob", default="p0", help="the runs' p folder, e.g. p0 or p0.01")
+    parser.add_argument("--compare", action="append", default=[], metavar="ARM:AGENT,ARM:AGENT",
+                        help="a difference to test, the first minus the second")
+    parser.add_argument("--out", type=Path)
+    args = parser.parse_args()
+    rates = early_rates(args.runs, args.episodes)
+    lines = [f"# Training collisions over the first {args.episodes:,} episodes (`scripts/early_training.py "
+             f"{args.runs}`)", "", "Per seed the share of its first training episodes that ended in a collision; mean "
+             "over seeds [95% t interval].", "", "| arm | agent | p | seeds | collision % | per seed |",
+             "|---|---|---|---:|---|---|"]
+    lines += [f"| {arm} | {agent} | {prob[1:]} | {len(v)} | {format_mean(describe(v, PERCENT))} | "
+              f"{', '.join(f'{x:.1f}' for x in v)} |" for (arm, agent, prob), v in sorted(rates.items())]
+    if args.compare:
+        lines += ["", "| first | second | difference [Welch 95% interval] | Welch p |", "|---|---|---|---:|"]
+    for pair in args.compare:
+        first, second = (tuple(side.split(":")) for side in pair.split(","))
+        a, b = (rates.get((*side, args.prob)) for side in (first, second))
+        if not a or not b:
+            raise SystemExit(f"--compare {pair}: no finished seeds for {first if not a else second} at {args.prob}")
+        test = compare_over_seeds(a, b)
+        lines.append(f"| {':'.join(first)} | {':'.join(second)} | {test['difference']:+.1f} [{test['low']:+.1f}, "
+                     f"{test['high']:+.1f}] | {test['p']:.2g} |")
+    text = "\n".join(lines) + "\n"
+    if args.out:
+        write_text_atomic(args.out, text)
+    print(text)
+
+
+if __name__ == "__main__":
+    main()
