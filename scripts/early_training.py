@@ -2,8 +2,8 @@
 training episodes (from its ``episodes.csv``), per arm, agent and p, and the comparisons asked for, Welch over
 seeds (docs/single-step.md, ninth round). It trains and tests nothing.
 
-    .venv/bin/python scripts/early_training.py runs/learner19-ctl --episodes 1000 \\
-        --compare ARM:ours-p1,ARM:primitive --compare ARM_TRUST:ours-p1,ARM:ours-p1 --out results/learner19-ctl/early.md
+    .venv/bin/python scripts/early_training.py runs/learner19-ctl runs/headline-i1-p0 --episodes 1000 \\
+        --compare ARM:ours-p1,ARM:primitive --compare BUDGET:ours-p1,ARM:ours-p1 --out results/learner19-ctl/early.md
 """
 
 from __future__ import annotations
@@ -18,19 +18,20 @@ from advdrive.stats import PERCENT, compare_over_seeds, describe, format_mean
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    parser.add_argument("runs", type=Path)
+    parser.add_argument("runs", type=Path, nargs="+", help="folders of runs: learner ablations, reproduce's --runs")
     parser.add_argument("--episodes", type=int, default=1000)
-    parser.add_argument("--prob", default="p0", help="the runs' p folder, e.g. p0 or p0.01")
+    parser.add_argument("--prob", type=float, default=0.0, help="the adversary probability the runs trained at")
     parser.add_argument("--compare", action="append", default=[], metavar="ARM:AGENT,ARM:AGENT",
                         help="a difference to test, the first minus the second")
     parser.add_argument("--out", type=Path)
     args = parser.parse_args()
     rates = early_rates(args.runs, args.episodes)
     lines = [f"# Training collisions over the first {args.episodes:,} episodes (`scripts/early_training.py "
-             f"{args.runs}`)", "", "Per seed the share of its first training episodes that ended in a collision; mean "
-             "over seeds [95% t interval].", "", "| arm | agent | p | seeds | collision % | per seed |",
+             f"{' '.join(map(str, args.runs))}`)", "",
+             "Per seed the share of its first training episodes that ended in a collision; mean over seeds [95% t "
+             "interval].", "", "| arm | agent | p | seeds | collision % | per seed |",
              "|---|---|---|---:|---|---|"]
-    lines += [f"| {arm} | {agent} | {prob[1:]} | {len(v)} | {format_mean(describe(v, PERCENT))} | "
+    lines += [f"| {arm} | {agent} | {prob:g} | {len(v)} | {format_mean(describe(v, PERCENT))} | "
               f"{', '.join(f'{x:.1f}' for x in v)} |" for (arm, agent, prob), v in sorted(rates.items())]
     if args.compare:
         lines += ["", "| first | second | difference [Welch 95% interval] | Welch p |", "|---|---|---|---:|"]

@@ -352,13 +352,18 @@ def test_delegation_reads_a_final_tables_models_from_its_evaluations(tmp_path):
 def test_early_training_rates_count_each_seeds_first_episodes_once(tmp_path):
     from advdrive.research.early import early_rates
 
-    def log(arm, agent, seed, outcomes):
-        path = tmp_path / arm / "runs" / agent / "p0" / f"seed{seed}" / "episodes.csv"
-        path.parent.mkdir(parents=True)
-        path.write_text("episode,outcome\n" + "".join(f"{i},{o}\n" for i, o in outcomes))
+    def run(folder, agent, seed, outcomes, p=0.0):
+        folder.mkdir(parents=True)
+        (folder / "config.json").write_text(json.dumps({"agent": agent, "seed": seed,
+                                                        "scenario": {"adversary_lane_change_prob": p}}))
+        (folder / "episodes.csv").write_text("episode,outcome\n" + "".join(f"{i},{o}\n" for i, o in outcomes))
 
-    log("a", "ours-p1", 0, [(0, "collision"), (1, "success"), (2, "success"), (3, "success"), (4, "collision")])
-    log("a", "ours-p1", 1, [(0, "collision"), (0, "collision"), (1, "collision"), (2, "success"), (3, "success")])
-    log("a", "primitive", 0, [(0, "collision"), (1, "success")])  # not 4 episodes yet: left out
-    rates = early_rates(tmp_path, episodes=4)
-    assert rates == {("a", "ours-p1", "p0"): [25.0, 50.0]}  # episode 4 is past the window; the repeated 0 once
+    ablation_runs, reproduce_runs = tmp_path / "ablation", tmp_path / "reproduce"
+    run(ablation_runs / "a" / "runs" / "ours-p1" / "p0" / "seed1",  # a row written twice after a resume: once
+        "ours-p1", 1, [(0, "collision"), (0, "collision"), (1, "collision"), (2, "success"), (3, "success")])
+    run(ablation_runs / "a" / "runs" / "ours-p1" / "p0" / "seed0", "ours-p1", 0,
+        [(0, "collision"), (1, "success"), (2, "success"), (3, "success"), (4, "collision")])  # 4 is past the window
+    run(ablation_runs / "a" / "runs" / "primitive" / "p0" / "seed0", "primitive", 0, [(0, "collision")])  # too few
+    run(reproduce_runs / "full-tuned" / "ours-p3-seed0", "ours-p3", 0, [(i, "success") for i in range(4)], p=0.01)
+    rates = early_rates([ablation_runs, reproduce_runs], episodes=4)
+    assert rates == {("a", "ours-p1", 0.0): [25.0, 50.0], ("full-tuned", "ours-p3", 0.01): [0.0]}  # in seed order
