@@ -1,6 +1,7 @@
-"""Claim 1 on learner ablation arms: each seed's training collision rate over its first ``--episodes``
-training episodes (from its ``episodes.csv``), per arm, agent and p, and the comparisons asked for, Welch over
-seeds (docs/single-step.md, ninth round). It trains and tests nothing.
+"""Claim 1 on any training runs (learner ablation arms, `advdrive reproduce`'s runs): each seed's training
+collision rate over its first ``--episodes`` training episodes (from its ``episodes.csv``), per arm or budget
+folder, agent and p, and the comparisons asked for, Welch over seeds (docs/single-step.md, ninth round). It
+trains and tests nothing.
 
     .venv/bin/python scripts/early_training.py runs/learner19-ctl runs/headline-i1-p0 --episodes 1000 \\
         --compare ARM:ours-p1,ARM:primitive --compare BUDGET:ours-p1,ARM:ours-p1 --out results/learner19-ctl/early.md
