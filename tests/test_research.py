@@ -251,6 +251,33 @@ def test_the_mean_q_ensemble_takes_the_action_most_of_its_members_value():
                                                       DQNConfig(agent="ours-p1"))])
 
 
+
+def test_the_switch_margin_holds_back_a_switch_that_does_not_beat_the_others_by_it():
+    import torch
+
+    from advdrive.agents import DQNConfig, GreedyAgent, q_network
+    from advdrive.research.margin import SwitchMarginAgent
+
+    cfg = DQNConfig(agent="primitive")
+    net = q_network(cfg.obs_size, cfg.n_actions, hidden_sizes=())
+    with torch.no_grad():  # whatever it sees: switch right 1.5, no action 1.0, the others 0
+        net[0].weight.zero_()
+        net[0].bias.copy_(torch.tensor([0.0, 1.0, 0.0, 1.5]))
+    agent = SwitchMarginAgent.of(GreedyAgent(net, cfg), [0.0, 0.4, 0.6])
+    assert agent.names == ["primitive margin 0", "primitive margin 0.4", "primitive margin 0.6"]
+    obs = np.zeros((6, *cfg.scenario.grid_shape), dtype=np.float32)  # two envs per margin, in block order
+    idle = {"switching": np.zeros(6, dtype=bool)}
+    assert agent(obs, idle).tolist() == [SWITCH_RIGHT] * 4 + [NO_ACTION] * 2  # 1.5 - 0.6 < 1.0 only at 0.6
+    np.testing.assert_allclose(agent.last_q[:, SWITCH_RIGHT], 1.5)  # the values it reports are the network's
+    under_way = {"switching": np.array([False, True] * 3)}  # a lane change already running is left alone
+    assert agent(obs, under_way).tolist() == [SWITCH_RIGHT] * 4 + [NO_ACTION, SWITCH_RIGHT]
+    stacked = agent.stacked_with([SwitchMarginAgent.of(GreedyAgent(net, cfg), [5.0])])
+    assert stacked.margins.tolist() == pytest.approx([0.0, 0.4, 0.6, 5.0]) and len(stacked.q_nets) == 4
+    with pytest.raises(ValueError, match="margin >= 0"):
+        SwitchMarginAgent.of(GreedyAgent(net, cfg), [-1.0])
+    with pytest.raises(ValueError, match="margin agents"):
+        agent.stacked_with([GreedyAgent(net, cfg)])
+
 def test_the_trend_per_halving_of_the_interval_recovers_a_known_slope():
     from advdrive.research import intervals
 
