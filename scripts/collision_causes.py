@@ -19,6 +19,7 @@ from advdrive.config import ScenarioConfig
 from advdrive.files import write_text_atomic
 from advdrive.policies import load_agent, resolve
 from advdrive.research.causes import classify
+from advdrive.research.margin import SwitchMarginAgent
 from advdrive.seeds import VALIDATION
 
 
@@ -29,6 +30,8 @@ def main() -> None:
     parser.add_argument("--episodes", type=int, default=1000)
     parser.add_argument("--seed", type=int, default=VALIDATION.base, help="validation seeds by default")
     parser.add_argument("--set", action="append", default=[])
+    parser.add_argument("--switch-margin", type=float, default=0.0,
+                        help="with --checkpoint: the agent's own switch right must beat the others by this (H18)")
     parser.add_argument("--out")
     args = parser.parse_args()
     if args.checkpoint:
@@ -36,7 +39,7 @@ def main() -> None:
         config = agent.cfg.scenario.replace(**{k: v for k, v in
                                                 ScenarioConfig.from_overrides(args.set).to_dict().items()
                                                 if k in {p.partition("=")[0] for p in args.set}})
-        policy = agent
+        policy = SwitchMarginAgent.of(agent, [args.switch_margin]) if args.switch_margin else agent
     else:
         config = ScenarioConfig.from_overrides(args.set)
         policy = resolve(args.policy, config)
@@ -54,7 +57,8 @@ def main() -> None:
               f"before: median dy {gap:+.1f} m, its speed - ego's {closing:+.1f} m/s")
     if args.out:
         write_text_atomic(Path(args.out), json.dumps({"policy": args.policy, "checkpoint": args.checkpoint,
-                                                      "seed": args.seed, **result}, indent=1))
+                                                      "switch_margin": args.switch_margin, "seed": args.seed,
+                                                      **result}, indent=1))
 
 
 if __name__ == "__main__":

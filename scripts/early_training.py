@@ -10,6 +10,7 @@ trains and tests nothing.
 from __future__ import annotations
 
 import argparse
+import math
 from pathlib import Path
 
 from advdrive.files import write_text_atomic
@@ -42,8 +43,11 @@ def main() -> None:
         if not a or not b:
             raise SystemExit(f"--compare {pair}: no finished seeds for {first if not a else second} at {args.prob}")
         test = compare_over_seeds(a, b)
-        lines.append(f"| {':'.join(first)} | {':'.join(second)} | {test['difference']:+.1f} [{test['low']:+.1f}, "
-                     f"{test['high']:+.1f}] | {test['p']:.2g} |")
+        if math.isfinite(test["p"]):
+            interval, p = f"[{test['low']:+.1f}, {test['high']:+.1f}]", f"{test['p']:.2g}"
+        else:  # every seed of both sides the same: no test
+            interval, p = "(no spread: no interval)", "—"
+        lines.append(f"| {':'.join(first)} | {':'.join(second)} | {test['difference']:+.1f} {interval} | {p} |")
     text = "\n".join(lines) + "\n"
     if args.out:
         write_text_atomic(args.out, text)

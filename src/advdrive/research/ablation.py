@@ -122,6 +122,11 @@ ARMS |= {
     # the bonus fading linearly to 0 over training; unlike H15's prior, the values it learns never hold it
     "tuned_i1_nstep24_gamma9987_slow_al_eps8_lr_fade": _tuned(**SLOW_AL_EPS8, lr_decay_steps=400_000,
                                                               learning_rate_end=1e-5, option_bonus=1.0),
+    # H19, primitive's fatal switch valued as safe: H9's learner (the 16 ms headline's for primitive) with double
+    # Q-learning (van Hasselt et al. 2016: the online net picks the bootstrap action, the target net values it)
+    # or a dueling head (Wang et al. 2016: a state value shared by the actions, which at 16 ms are mostly equal)
+    "tuned_i1_nstep24_gamma9987_slow_al_eps8_double": _tuned(**SLOW_AL_EPS8, double_dqn=True),
+    "tuned_i1_nstep24_gamma9987_slow_al_eps8_dueling": _tuned(**SLOW_AL_EPS8, dueling=True),
     # the decision-interval axis at the same horizon in simulated time: interval k, n = 24 / k, gamma = 0.99 ** (k / 8)
     "tuned_i2_nstep12_gamma9975": _tuned(decision_interval=2, n_step=12, gamma=0.99749),
     "tuned_i4_nstep6_gamma9950": _tuned(decision_interval=4, n_step=6, gamma=0.99499),
@@ -159,6 +164,10 @@ CONTRASTS = (
      "a prior of trust in the planner at 16 ms"),
     ("tuned_i1_nstep24_gamma9987_slow_al_eps8_lr_fade", "tuned_i1_nstep24_gamma9987_slow_al_eps8_lr",
      "a fading bonus on the planner when acting, at 16 ms"),
+    ("tuned_i1_nstep24_gamma9987_slow_al_eps8_double", "tuned_i1_nstep24_gamma9987_slow_al_eps8",
+     "double Q-learning at 16 ms"),
+    ("tuned_i1_nstep24_gamma9987_slow_al_eps8_dueling", "tuned_i1_nstep24_gamma9987_slow_al_eps8",
+     "a dueling head at 16 ms"),
 )
 DEFAULT_ARMS = "baseline,interval4,interval8,double,dueling,n_step3,polyak,combo"
 METRICS = ("collision", "success", "safety", "timeout")
