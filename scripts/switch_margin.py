@@ -2,7 +2,8 @@
 network drives the same episodes at each margin; per margin, collision, success and safety breaking over
 seeds, and each margin against margin 0 paired over the shared episodes (per seed the difference, a t-test
 over seeds; McNemar over all episode pairs beside it). The selection split by default: the margin is a
-choice, made on the episodes that choose checkpoints; the validation split then reports the chosen one.
+choice, made on the episodes that choose checkpoints; the validation split then reports the chosen one, and
+the test split, asked for by name, gives its final row.
 
     .venv/bin/python scripts/switch_margin.py runs/headline-i1-p0/full-*/primitive-seed* --margins 0,1,2,4 \
         --split selection --episodes 200 --set adversary_lane_change_prob=0 --out results/margin/primitive.json
@@ -28,7 +29,9 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("runs", nargs="+", help="training runs of one agent and config, one per seed")
     parser.add_argument("--margins", default="0,1,2,4", help="comma-separated Q-units, 0 first (the plain greedy)")
-    parser.add_argument("--split", default="selection", choices=("selection", "validation"))
+    parser.add_argument("--split", default="selection", choices=("selection", "validation", "test"),
+                        help="test only for a final table, with a margin chosen on the other two (the runs' "
+                             "test-reads.jsonl records the read)")
     parser.add_argument("--episodes", type=int, default=200)
     parser.add_argument("--set", action="append", default=[])
     parser.add_argument("--out", required=True)
