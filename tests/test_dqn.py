@@ -438,3 +438,23 @@ def test_munchausen_is_refused_beside_the_other_target_rules():
         DQNConfig(agent="primitive", munchausen_alpha=0.9, double_dqn=True)
     with pytest.raises(ValueError, match="munchausen_alpha.*advantage_alpha=0.5"):
         DQNConfig(agent="primitive", munchausen_alpha=0.9, advantage_alpha=0.5)
+
+
+def test_a_learner_started_from_a_trained_run_starts_with_its_weights_online_and_target(tmp_path):
+    small = dict(episodes=4, num_envs=2, buffer_size=500, learning_starts=50, hidden_sizes=(16,))
+    for seed in (0, 1):
+        train(DQNConfig(seed=seed, decision_interval=8, **small), tmp_path / f"coarse{seed}", progress=False)
+    cfgs = [DQNConfig(seed=s, init_from=str(tmp_path / "coarse{seed}"), **small) for s in (0, 1)]
+    trainer = Trainer(cfgs, [tmp_path / "fine0", tmp_path / "fine1"], progress=False)
+    for k in range(2):
+        trained, _ = load_model(tmp_path / f"coarse{k}")
+        for stack in (trainer.online, trainer.target):
+            assert all(torch.equal(stack.state_dict(k)[n], v) for n, v in trained.state_dict().items())
+    fresh = Trainer([dataclasses.replace(cfgs[0], init_from="")], [tmp_path / "fresh"], progress=False)
+    assert not torch.equal(fresh.online.state_dict(0)["0.weight"], trainer.online.state_dict(0)["0.weight"])
+    with pytest.raises(ValueError, match=r"init_from=.*coarse0.*differs.*agent.*same agent"):
+        Trainer([DQNConfig(agent="ours-p1", init_from=str(tmp_path / "coarse0"), **small)], [tmp_path / "x"],
+                progress=False)
+    with pytest.raises(ValueError, match=r"init_from=.*hidden_sizes"):
+        Trainer([DQNConfig(init_from=str(tmp_path / "coarse0"), **{**small, "hidden_sizes": (8,)})],
+                [tmp_path / "y"], progress=False)

@@ -14,13 +14,14 @@ from torch import nn
 
 from .. import pretrained
 from ..decisions import VectorDecisionInterval
+from ..config import OBSERVATION_FIELDS
 from ..env import ENV_ID
 from ..options import VectorSingleStepOptions
 from ..planners import make_planner
 from ..sim.layout import ACTION_NAMES
 from . import checkpoint as files
 from .config import DQNConfig
-from .networks import StackedQ, network_shapes, q_network
+from .networks import StackedQ, fresh_networks, network_shapes, q_network
 
 
 def make_env(cfg: DQNConfig, num_envs: int | None = None):
@@ -61,6 +62,25 @@ def load_model(checkpoint: str | Path) -> tuple[nn.Sequential, DQNConfig]:
     net.load_state_dict(tensors)
     net.eval()
     return net, cfg
+
+
+def starting_networks(cfgs: list[DQNConfig]) -> list[nn.Sequential]:
+    """Each learner's network before its first update: fresh (:func:`fresh_networks`), or the trained one
+    its ``init_from`` names, which must observe and act as the learner does."""
+    nets = fresh_networks(cfgs)  # seeds torch as a fresh run does, whatever the start
+    return [_trained_start(cfg) if cfg.init_from else net for cfg, net in zip(cfgs, nets, strict=True)]
+
+
+def _trained_start(cfg: DQNConfig) -> nn.Sequential:
+    source = cfg.init_from.format(agent=cfg.agent, seed=cfg.seed)
+    net, trained = load_model(source)
+    differs = [f for f in ("agent", "hidden_sizes", "dueling") if getattr(trained, f) != getattr(cfg, f)]
+    differs += [f"scenario.{f}" for f in OBSERVATION_FIELDS if getattr(trained.scenario, f) != getattr(cfg.scenario, f)]
+    if differs:
+        raise ValueError(f"init_from={source}: its network differs from this learner's in "
+                         f"{', '.join(differs)}; start from a run of the same agent, network and observation")
+    net.train()
+    return net
 
 
 class GreedyAgent:

@@ -99,6 +99,9 @@ class DQNConfig:
     option_bonus: float = setting(0.0, 0.0, 100.0, "added to each planner action's value when the learner acts in "
                                   "training, fading linearly to 0 over the training episodes; the targets and "
                                   "the trained agent never see it (docs/single-step.md, H17)")
+    init_from: str = setting("", doc="a trained run (its directory, model file or pretrained:NAME; {agent} and "
+                             "{seed} become the learner's) whose network starts training, online and target alike; "
+                             "'': a fresh network (docs/single-step.md, H20b)")
     snapshot_every: int = setting(0, 0, doc="training episodes between snapshots for checkpoint selection; 0: none")
     snapshot_average: float = setting(0.0, 0.0, 1.0, "tau of an average of the online weights kept beside them, "
                                                      "average <- tau * online + (1 - tau) * average per update; "

@@ -22,10 +22,10 @@ from .. import seeds
 from ..episodes import EpisodeBook
 from ..sim.layout import N_ACTIONS
 from . import checkpoint, resume
-from .acting import make_env
+from .acting import make_env, starting_networks
 from .config import DQNConfig, check_stack
 from .monitor import ProgressBar, StopRequest, tensorboard, write_scalars
-from .networks import StackedQ, fresh_networks
+from .networks import StackedQ
 from .replay import ReplayBuffer, sample_stacked
 from .update import dqn_update, epsilon_at, learning_rate_at, make_optimizer, option_bonus_at, priority_beta_at
 
@@ -71,7 +71,7 @@ class Trainer:
                                  np.random.default_rng(c.seed)) for c, d in zip(cfgs, run_dirs, strict=True)]
         for learner in self.learners:
             learner.run_dir.mkdir(parents=True, exist_ok=True)
-        nets = fresh_networks(cfgs)
+        nets = starting_networks(cfgs)
         self.online, self.target = StackedQ.from_networks(nets), StackedQ.from_networks(nets)
         # with snapshot_average, snapshots are taken of this average of the online weights instead of them
         self.average = StackedQ.from_networks(nets) if cfg.snapshot_average > 0 else None

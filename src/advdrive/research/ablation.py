@@ -127,6 +127,11 @@ ARMS |= {
     # or a dueling head (Wang et al. 2016: a state value shared by the actions, which at 16 ms are mostly equal)
     "tuned_i1_nstep24_gamma9987_slow_al_eps8_double": _tuned(**SLOW_AL_EPS8, double_dqn=True),
     "tuned_i1_nstep24_gamma9987_slow_al_eps8_dueling": _tuned(**SLOW_AL_EPS8, dueling=True),
+    # H20b, the decision interval as a curriculum: H9's learner started from the `tuned` arm's p = 0 networks
+    # (interval 8, 10,000 episodes; carried in results/carried/), which drive safely when asked every 16 ms (H20a);
+    # a p = 0 arm only
+    "tuned_i1_nstep24_gamma9987_slow_al_eps8_from8": _tuned(
+        **SLOW_AL_EPS8, init_from="results/carried/learner19-10k/tuned/runs/{agent}/p0/seed{seed}"),
     # the decision-interval axis at the same horizon in simulated time: interval k, n = 24 / k, gamma = 0.99 ** (k / 8)
     "tuned_i2_nstep12_gamma9975": _tuned(decision_interval=2, n_step=12, gamma=0.99749),
     "tuned_i4_nstep6_gamma9950": _tuned(decision_interval=4, n_step=6, gamma=0.99499),
