@@ -13,8 +13,8 @@ import torch
 from torch import nn
 
 from .. import pretrained
-from ..decisions import VectorDecisionInterval
 from ..config import OBSERVATION_FIELDS
+from ..decisions import VectorDecisionInterval
 from ..env import ENV_ID
 from ..options import VectorSingleStepOptions
 from ..planners import make_planner
