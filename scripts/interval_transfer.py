@@ -33,6 +33,9 @@ def main() -> None:
                         help="test only for a final table (the runs' test-reads.jsonl records the read)")
     parser.add_argument("--episodes", type=int, default=200)
     parser.add_argument("--set", action="append", default=[])
+    parser.add_argument("--against", metavar="EVALUATIONS_JSON",
+                        help="an `advdrive reproduce` output's evaluations.json on the same episodes: each interval "
+                             "is also set against that output's runs of the same agent, paired over the episodes")
     parser.add_argument("--out", required=True)
     args = parser.parse_args()
     intervals = [int(k) for k in args.intervals.split(",")]
@@ -50,9 +53,27 @@ def main() -> None:
     report = {"runs": args.runs, "trained_interval": trained, "split": args.split, "seed": seed,
               "episodes": args.episodes, "set": args.set,
               "intervals": [_row(k, by_interval[k], by_interval[trained], k == trained) for k in intervals]}
+    if args.against:
+        other = _other_runs(Path(args.against), agents[0].cfg.agent, seed, args.episodes)
+        for row, k in zip(report["intervals"], intervals, strict=True):
+            row["against"] = {"file": args.against, **{m: compare_paired([_hits(r, m) for r in by_interval[k]],
+                                                                          [[o == m for o in x] for x in other])
+                                                       for m in METRICS}}
     for row in report["intervals"]:
         print(_line(row))
     write_text_atomic(Path(args.out), json.dumps(report, indent=1))
+
+
+def _other_runs(path: Path, agent: str, seed: int, episodes: int) -> list[list[str]]:
+    """Per seed, the outcomes of ``agent``'s runs in another output, checked to be the same episodes."""
+    runs = json.loads(path.read_text()).get(agent)
+    if not runs:
+        raise SystemExit(f"{path} holds no results of {agent!r}")
+    wrong = [r["seed"] for r in runs if r["seed"] != seed or r["episodes"] != episodes]
+    if wrong:
+        raise SystemExit(f"{path}: {agent}'s episodes are not these ({len(runs)} runs; they start at env seed "
+                         f"{runs[0]['seed']}, {runs[0]['episodes']} each; these: {seed}, {episodes})")
+    return [r["per_episode"]["outcome"] for r in runs]
 
 
 def _hits(result, metric: str) -> list[bool]:
@@ -75,6 +96,10 @@ def _line(row: dict) -> str:
             c = row[f"{m}_vs_trained"]
             text += (f"; {m} against the trained interval: {c['difference']:+.2f} [{c['low']:+.2f}, "
                      f"{c['high']:+.2f}], p = {c['p']:.2g} (McNemar {c['mcnemar']['p']:.2g})")
+    for m in ("collision", "success") if "against" in row else ():
+        c = row["against"][m]
+        text += (f"; {m} against {row['against']['file']}: {c['difference']:+.2f} [{c['low']:+.2f}, "
+                 f"{c['high']:+.2f}], p = {c['p']:.2g} (McNemar {c['mcnemar']['p']:.2g})")
     return text
 
 
