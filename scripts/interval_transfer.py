@@ -34,8 +34,9 @@ def main() -> None:
     parser.add_argument("--episodes", type=int, default=200)
     parser.add_argument("--set", action="append", default=[])
     parser.add_argument("--against", metavar="EVALUATIONS_JSON",
-                        help="an `advdrive reproduce` output's evaluations.json on the same episodes: each interval "
-                             "is also set against that output's runs of the same agent, paired over the episodes")
+                        help="an `advdrive reproduce` output's evaluations.json, or a sweep's results folder of one "
+                             "agent and p (seedN.json), on the same episodes: each interval is also set against "
+                             "those runs of the same agent, paired over the episodes")
     parser.add_argument("--out", required=True)
     args = parser.parse_args()
     intervals = [int(k) for k in args.intervals.split(",")]
@@ -66,7 +67,11 @@ def main() -> None:
 
 def _other_runs(path: Path, agent: str, seed: int, episodes: int) -> list[list[str]]:
     """Per seed, the outcomes of ``agent``'s runs in another output, checked to be the same episodes."""
-    runs = json.loads(path.read_text()).get(agent)
+    if path.is_dir():  # a sweep's results folder of one agent and p: seedN.json, each with its "evaluation"
+        files = sorted(path.glob("seed*.json"), key=lambda f: int(f.stem[4:]))
+        runs = [json.loads(f.read_text())["evaluation"] for f in files]
+    else:
+        runs = json.loads(path.read_text()).get(agent)
     if not runs:
         raise SystemExit(f"{path} holds no results of {agent!r}")
     wrong = [r["seed"] for r in runs if r["seed"] != seed or r["episodes"] != episodes]
