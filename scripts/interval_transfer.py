@@ -33,10 +33,11 @@ def main() -> None:
                         help="test only for a final table (the runs' test-reads.jsonl records the read)")
     parser.add_argument("--episodes", type=int, default=200)
     parser.add_argument("--set", action="append", default=[])
-    parser.add_argument("--against", metavar="EVALUATIONS_JSON",
-                        help="an `advdrive reproduce` output's evaluations.json, or a sweep's results folder of one "
-                             "agent and p (seedN.json), on the same episodes: each interval is also set against "
-                             "those runs of the same agent, paired over the episodes")
+    parser.add_argument("--against", metavar="RESULTS", action="append", default=[],
+                        help="an `advdrive reproduce` output's evaluations.json, a sweep's results folder of one "
+                             "agent and p (seedN.json) or this script's --out, on the same episodes: each interval "
+                             "is also set against those runs of the same agent (of this script's: at the same "
+                             "interval), paired over the episodes; may be given more than once")
     parser.add_argument("--out", required=True)
     args = parser.parse_args()
     intervals = [int(k) for k in args.intervals.split(",")]
@@ -54,24 +55,35 @@ def main() -> None:
     report = {"runs": args.runs, "trained_interval": trained, "split": args.split, "seed": seed,
               "episodes": args.episodes, "set": args.set,
               "intervals": [_row(k, by_interval[k], by_interval[trained], k == trained) for k in intervals]}
-    if args.against:
-        other = _other_runs(Path(args.against), agents[0].cfg.agent, seed, args.episodes)
-        for row, k in zip(report["intervals"], intervals, strict=True):
-            row["against"] = {"file": args.against, **{m: compare_paired([_hits(r, m) for r in by_interval[k]],
-                                                                          [[o == m for o in x] for x in other])
-                                                       for m in METRICS}}
+    for row, k in zip(report["intervals"], intervals, strict=True):
+        row["against"] = []
+        for path in args.against:
+            other = _other_runs(Path(path), agents[0].cfg.agent, seed, args.episodes, k)
+            row["against"].append({"file": path, **{m: compare_paired([_hits(r, m) for r in by_interval[k]],
+                                                                       [[o == m for o in x] for x in other])
+                                                    for m in METRICS}})
     for row in report["intervals"]:
         print(_line(row))
     write_text_atomic(Path(args.out), json.dumps(report, indent=1))
 
 
-def _other_runs(path: Path, agent: str, seed: int, episodes: int) -> list[list[str]]:
-    """Per seed, the outcomes of ``agent``'s runs in another output, checked to be the same episodes."""
+def _other_runs(path: Path, agent: str, seed: int, episodes: int, interval: int) -> list[list[str]]:
+    """Per seed, the outcomes of ``agent``'s runs in another output, checked to be the same episodes (from this
+    script's own output: its row at ``interval``)."""
+    saved = {} if path.is_dir() else json.loads(path.read_text())
+    if "intervals" in saved:
+        if saved["seed"] != seed or saved["episodes"] != episodes:
+            raise SystemExit(f"{path} drove {saved['episodes']} episodes from env seed {saved['seed']}, not these "
+                             f"({episodes} from {seed})")
+        rows = [r for r in saved["intervals"] if r["interval"] == interval]
+        if not rows or "outcomes" not in rows[0]["per_run"][0]:
+            raise SystemExit(f"{path} has no per-episode outcomes at interval {interval}")
+        return [run["outcomes"] for run in rows[0]["per_run"]]
     if path.is_dir():  # a sweep's results folder of one agent and p: seedN.json, each with its "evaluation"
         files = sorted(path.glob("seed*.json"), key=lambda f: int(f.stem[4:]))
         runs = [json.loads(f.read_text())["evaluation"] for f in files]
     else:
-        runs = json.loads(path.read_text()).get(agent)
+        runs = saved.get(agent)
     if not runs:
         raise SystemExit(f"{path} holds no results of {agent!r}")
     wrong = [r["seed"] for r in runs if r["seed"] != seed or r["episodes"] != episodes]
@@ -86,7 +98,8 @@ def _hits(result, metric: str) -> list[bool]:
 
 
 def _row(interval: int, rows: list, trained: list, is_trained: bool) -> dict:
-    out = {"interval": interval, "per_run": [{m: 100.0 * r.rates[m].rate for m in METRICS} for r in rows]}
+    out = {"interval": interval, "per_run": [{**{m: 100.0 * r.rates[m].rate for m in METRICS},
+                                              "outcomes": list(r.per_episode["outcome"])} for r in rows]}
     for m in METRICS:
         out[m] = describe([100.0 * r.rates[m].rate for r in rows], PERCENT)
         if not is_trained:
@@ -101,10 +114,11 @@ def _line(row: dict) -> str:
             c = row[f"{m}_vs_trained"]
             text += (f"; {m} against the trained interval: {c['difference']:+.2f} [{c['low']:+.2f}, "
                      f"{c['high']:+.2f}], p = {c['p']:.2g} (McNemar {c['mcnemar']['p']:.2g})")
-    for m in ("collision", "success") if "against" in row else ():
-        c = row["against"][m]
-        text += (f"; {m} against {row['against']['file']}: {c['difference']:+.2f} [{c['low']:+.2f}, "
-                 f"{c['high']:+.2f}], p = {c['p']:.2g} (McNemar {c['mcnemar']['p']:.2g})")
+    for other in row["against"]:
+        for m in ("collision", "success"):
+            c = other[m]
+            text += (f"; {m} against {other['file']}: {c['difference']:+.2f} [{c['low']:+.2f}, "
+                     f"{c['high']:+.2f}], p = {c['p']:.2g} (McNemar {c['mcnemar']['p']:.2g})")
     return text
 
 
