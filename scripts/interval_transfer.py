@@ -37,7 +37,8 @@ def main() -> None:
                         help="an `advdrive reproduce` output's evaluations.json, a sweep's results folder of one "
                              "agent and p (seedN.json) or this script's --out, on the same episodes: each interval "
                              "is also set against those runs of the same agent (of this script's: at the same "
-                             "interval), paired over the episodes; may be given more than once")
+                             "interval), paired over the episodes; RESULTS@POLICY: another policy of an "
+                             "evaluations.json (a planner: @p3); may be given more than once")
     parser.add_argument("--out", required=True)
     args = parser.parse_args()
     intervals = [int(k) for k in args.intervals.split(",")]
@@ -57,9 +58,10 @@ def main() -> None:
               "intervals": [_row(k, by_interval[k], by_interval[trained], k == trained) for k in intervals]}
     for row, k in zip(report["intervals"], intervals, strict=True):
         row["against"] = []
-        for path in args.against:
-            other = _other_runs(Path(path), agents[0].cfg.agent, seed, args.episodes, k)
-            row["against"].append({"file": path, **{m: compare_paired([_hits(r, m) for r in by_interval[k]],
+        for given in args.against:
+            path, _, policy = given.partition("@")
+            other = _other_runs(Path(path), policy or agents[0].cfg.agent, seed, args.episodes, k)
+            row["against"].append({"file": given, **{m: compare_paired([_hits(r, m) for r in by_interval[k]],
                                                                        [[o == m for o in x] for x in other])
                                                     for m in METRICS}})
     for row in report["intervals"]:

@@ -73,7 +73,7 @@ def starting_networks(cfgs: list[DQNConfig]) -> list[nn.Sequential]:
 
 def _trained_start(cfg: DQNConfig) -> nn.Sequential:
     source = cfg.init_from.format(agent=cfg.agent, seed=cfg.seed)
-    net, trained = load_model(source)
+    net, trained = load_model(pretrained.resolve(source))
     differs = [f for f in ("agent", "hidden_sizes", "dueling") if getattr(trained, f) != getattr(cfg, f)]
     differs += [f"scenario.{f}" for f in OBSERVATION_FIELDS if getattr(trained.scenario, f) != getattr(cfg.scenario, f)]
     if differs:

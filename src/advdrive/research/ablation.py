@@ -132,6 +132,10 @@ ARMS |= {
     # a p = 0 arm only
     "tuned_i1_nstep24_gamma9987_slow_al_eps8_from8": _tuned(
         **SLOW_AL_EPS8, init_from="results/carried/learner19-10k/tuned/runs/{agent}/p0/seed{seed}"),
+    # H20d, the same curriculum with adversaries: H9's learner (the 16 ms p = 0.01 headline's) started from the
+    # committed p = 0.01 headline networks (interval 8, 10,000 episodes; pretrained:AGENT/seedN); a p = 0.01 arm
+    "tuned_i1_nstep24_gamma9987_slow_al_eps8_from8p01": _tuned(**SLOW_AL_EPS8,
+                                                               init_from="pretrained:{agent}/seed{seed}"),
     # the decision-interval axis at the same horizon in simulated time: interval k, n = 24 / k, gamma = 0.99 ** (k / 8)
     "tuned_i2_nstep12_gamma9975": _tuned(decision_interval=2, n_step=12, gamma=0.99749),
     "tuned_i4_nstep6_gamma9950": _tuned(decision_interval=4, n_step=6, gamma=0.99499),
