@@ -2,7 +2,9 @@
 selected network drives the same episodes at each interval (its grid carries no trace of the interval, so only
 how often it is asked changes); per interval, collision, success and safety breaking over seeds, and each
 interval against the one the runs were trained at, paired over the shared episodes (per seed the difference, a
-t-test over seeds; McNemar over all the pairs beside it). The selection split by default.
+t-test over seeds; McNemar over all the pairs beside it). The selection split by default. ``--against`` sets them
+against other outputs on the same episodes (other training runs: Welch over seeds; a planner: a paired t-test),
+and ``--saved`` does that again from an earlier output's outcomes without driving (the test split is read once).
 
     .venv/bin/python scripts/interval_transfer.py runs/learner19-10k/tuned/runs/primitive/p0/seed? \
         --intervals 8,4,2,1 --split selection --episodes 200 --out results/curriculum/primitive-transfer.json
@@ -20,14 +22,14 @@ from advdrive.evaluation import run_episodes_together
 from advdrive.files import write_text_atomic
 from advdrive.policies import agent_scenario, load_agent
 from advdrive.seeds import SPLITS
-from advdrive.stats import PERCENT, compare_paired, describe, format_mean
+from advdrive.stats import PERCENT, compare_learners, compare_paired, describe, format_mean
 
 METRICS = ("collision", "success", "safety")
 
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    parser.add_argument("runs", nargs="+", help="training runs of one agent and config, one per seed")
+    parser.add_argument("runs", nargs="*", help="training runs of one agent and config, one per seed")
     parser.add_argument("--intervals", default="8,4,2,1", help="comma-separated simulator steps per decision")
     parser.add_argument("--split", default="selection", choices=("selection", "validation", "test"),
                         help="test only for a final table (the runs' test-reads.jsonl records the read)")
@@ -39,11 +41,30 @@ def main() -> None:
                              "is also set against those runs of the same agent (of this script's: at the same "
                              "interval), paired over the episodes; RESULTS@POLICY: another policy of an "
                              "evaluations.json (a planner: @p3); may be given more than once")
+    parser.add_argument("--saved", metavar="OUT_JSON", help="instead of driving: this script's earlier output, "
+                        "whose per-episode outcomes are set against --against again (a test split is not read twice)")
     parser.add_argument("--out", required=True)
     args = parser.parse_args()
+    if bool(args.runs) == bool(args.saved):
+        raise SystemExit("give either training runs to drive or --saved OUT_JSON, not both or neither")
     intervals = [int(k) for k in args.intervals.split(",")]
     if any(k < 1 for k in intervals):
         raise SystemExit(f"--intervals must be simulator steps >= 1, got {args.intervals}")
+    if args.saved:  # the comparisons again, from a saved output's outcomes: nothing is driven
+        report = json.loads(Path(args.saved).read_text())
+        report.setdefault("agent", load_agent(report["runs"][0]).cfg.agent)
+    else:
+        report = _drive(args, intervals)
+    agent = report["agent"]
+    for row in report["intervals"]:
+        mine = [run["outcomes"] for run in row["per_run"]]
+        row["against"] = [_against(given, mine, agent, report, row["interval"]) for given in args.against]
+        print(_line(row))
+    write_text_atomic(Path(args.out), json.dumps(report, indent=1))
+
+
+def _drive(args, intervals: list[int]) -> dict:
+    """Every run's network on the same episodes at each interval (and at the one it was trained at)."""
     agents = [load_agent(run) for run in args.runs]
     trained = agents[0].cfg.decision_interval
     config = agent_scenario(agents[0].cfg.scenario, args.set, args.runs[0])
@@ -53,20 +74,23 @@ def main() -> None:
         asked = [GreedyAgent(a.q_net, dataclasses.replace(a.cfg, decision_interval=k), run_dirs=a.run_dirs)
                  for a in agents]
         by_interval[k] = run_episodes_together(asked, args.episodes, seed=seed, config=config, progress=False)
-    report = {"runs": args.runs, "trained_interval": trained, "split": args.split, "seed": seed,
-              "episodes": args.episodes, "set": args.set,
-              "intervals": [_row(k, by_interval[k], by_interval[trained], k == trained) for k in intervals]}
-    for row, k in zip(report["intervals"], intervals, strict=True):
-        row["against"] = []
-        for given in args.against:
-            path, _, policy = given.partition("@")
-            other = _other_runs(Path(path), policy or agents[0].cfg.agent, seed, args.episodes, k)
-            row["against"].append({"file": given, **{m: compare_paired([_hits(r, m) for r in by_interval[k]],
-                                                                       [[o == m for o in x] for x in other])
-                                                    for m in METRICS}})
-    for row in report["intervals"]:
-        print(_line(row))
-    write_text_atomic(Path(args.out), json.dumps(report, indent=1))
+    return {"runs": args.runs, "agent": agents[0].cfg.agent, "trained_interval": trained, "split": args.split,
+            "seed": seed, "episodes": args.episodes, "set": args.set,
+            "intervals": [_row(k, by_interval[k], by_interval[trained], k == trained) for k in intervals]}
+
+
+def _against(given: str, mine: list[list[str]], agent: str, report: dict, interval: int) -> dict:
+    """This interval's runs against another output's on the same episodes. Against a planner (one run) a paired
+    t-test over seeds; against other training runs Welch over seeds (the runs are independent), as
+    ``advdrive claims`` does; the exact McNemar test over the episode pairs beside either."""
+    path, _, policy = given.partition("@")
+    other = _other_runs(Path(path), policy or agent, report["seed"], report["episodes"], interval)
+    planner = bool(policy) and policy != agent
+    compare = compare_paired if planner else compare_learners
+    out = {"file": given, "test": "paired t over seeds" if planner else "Welch over seeds"}
+    for m in METRICS:
+        out[m] = compare([[o == m for o in x] for x in mine], [[o == m for o in x] for x in other])
+    return out
 
 
 def _other_runs(path: Path, agent: str, seed: int, episodes: int, interval: int) -> list[list[str]]:
@@ -120,7 +144,7 @@ def _line(row: dict) -> str:
         for m in ("collision", "success"):
             c = other[m]
             text += (f"; {m} against {other['file']}: {c['difference']:+.2f} [{c['low']:+.2f}, "
-                     f"{c['high']:+.2f}], p = {c['p']:.2g} (McNemar {c['mcnemar']['p']:.2g})")
+                     f"{c['high']:+.2f}], {other['test']} p = {c['p']:.2g} (McNemar {c['mcnemar']['p']:.2g})")
     return text
 
 
