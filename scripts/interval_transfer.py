@@ -40,7 +40,8 @@ def main() -> None:
                              "agent and p (seedN.json) or this script's --out, on the same episodes: each interval "
                              "is also set against those runs of the same agent (of this script's: at the same "
                              "interval), paired over the episodes; RESULTS@POLICY: another policy of an "
-                             "evaluations.json (a planner: @p3); may be given more than once")
+                             "evaluations.json or this script's output (a planner: @p3; another agent: "
+                             "@primitive); may be given more than once")
     parser.add_argument("--saved", metavar="OUT_JSON", help="instead of driving: this script's earlier output, "
                         "whose per-episode outcomes are set against --against again (a test split is not read twice)")
     parser.add_argument("--out", required=True)
@@ -85,7 +86,7 @@ def _against(given: str, mine: list[list[str]], agent: str, report: dict, interv
     ``advdrive claims`` does; the exact McNemar test over the episode pairs beside either."""
     path, _, policy = given.partition("@")
     other = _other_runs(Path(path), policy or agent, report["seed"], report["episodes"], interval)
-    planner = bool(policy) and policy != agent
+    planner = len(other) == 1  # a planner's one run; training runs are one per seed
     compare = compare_paired if planner else compare_learners
     out = {"file": given, "test": "paired t over seeds" if planner else "Welch over seeds"}
     for m in METRICS:
