@@ -21,20 +21,15 @@ from advdrive.agents import GreedyAgent
 from advdrive.evaluation import run_episodes_together
 from advdrive.files import write_text_atomic
 from advdrive.policies import agent_scenario, load_agent
+from advdrive.research.variants import METRICS, add_run_arguments, hits
 from advdrive.seeds import SPLITS
 from advdrive.stats import PERCENT, compare_learners, compare_paired, describe, format_mean
-
-METRICS = ("collision", "success", "safety")
 
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    parser.add_argument("runs", nargs="*", help="training runs of one agent and config, one per seed")
+    add_run_arguments(parser, runs_nargs="*")
     parser.add_argument("--intervals", default="8,4,2,1", help="comma-separated simulator steps per decision")
-    parser.add_argument("--split", default="selection", choices=("selection", "validation", "test"),
-                        help="test only for a final table (the runs' test-reads.jsonl records the read)")
-    parser.add_argument("--episodes", type=int, default=200)
-    parser.add_argument("--set", action="append", default=[])
     parser.add_argument("--against", metavar="RESULTS", action="append", default=[],
                         help="an `advdrive reproduce` output's evaluations.json, a sweep's results folder of one "
                              "agent and p (seedN.json) or this script's --out, on the same episodes: each interval "
@@ -44,7 +39,6 @@ def main() -> None:
                              "@primitive); may be given more than once")
     parser.add_argument("--saved", metavar="OUT_JSON", help="instead of driving: this script's earlier output, "
                         "whose per-episode outcomes are set against --against again (a test split is not read twice)")
-    parser.add_argument("--out", required=True)
     args = parser.parse_args()
     if bool(args.runs) == bool(args.saved):
         raise SystemExit("give either training runs to drive or --saved OUT_JSON, not both or neither")
@@ -120,17 +114,13 @@ def _other_runs(path: Path, agent: str, seed: int, episodes: int, interval: int)
     return [r["per_episode"]["outcome"] for r in runs]
 
 
-def _hits(result, metric: str) -> list[bool]:
-    return [o == metric for o in result.per_episode["outcome"]]
-
-
 def _row(interval: int, rows: list, trained: list, is_trained: bool) -> dict:
     out = {"interval": interval, "per_run": [{**{m: 100.0 * r.rates[m].rate for m in METRICS},
                                               "outcomes": list(r.per_episode["outcome"])} for r in rows]}
     for m in METRICS:
         out[m] = describe([100.0 * r.rates[m].rate for r in rows], PERCENT)
         if not is_trained:
-            out[f"{m}_vs_trained"] = compare_paired([_hits(r, m) for r in rows], [_hits(r, m) for r in trained])
+            out[f"{m}_vs_trained"] = compare_paired([hits(r, m) for r in rows], [hits(r, m) for r in trained])
     return out
 
 

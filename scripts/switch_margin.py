@@ -19,22 +19,16 @@ from advdrive.evaluation import run_episodes_together
 from advdrive.files import write_text_atomic
 from advdrive.policies import agent_scenario, load_agent
 from advdrive.research.margin import SwitchMarginAgent
+from advdrive.research.variants import METRICS, add_run_arguments, hits
 from advdrive.seeds import SPLITS
 from advdrive.stats import PERCENT, compare_paired, describe, format_mean
-
-METRICS = ("collision", "success", "safety")
 
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    parser.add_argument("runs", nargs="+", help="training runs of one agent and config, one per seed")
+    add_run_arguments(parser, split_help="test only for a final table, with a margin chosen on the other two "
+                                         "(the runs' test-reads.jsonl records the read)")
     parser.add_argument("--margins", default="0,1,2,4", help="comma-separated Q-units, 0 first (the plain greedy)")
-    parser.add_argument("--split", default="selection", choices=("selection", "validation", "test"),
-                        help="test only for a final table, with a margin chosen on the other two (the runs' "
-                             "test-reads.jsonl records the read)")
-    parser.add_argument("--episodes", type=int, default=200)
-    parser.add_argument("--set", action="append", default=[])
-    parser.add_argument("--out", required=True)
     args = parser.parse_args()
     margins = [float(m) for m in args.margins.split(",")]
     if margins[0] != 0.0:
@@ -53,17 +47,13 @@ def main() -> None:
     write_text_atomic(Path(args.out), json.dumps(report, indent=1))
 
 
-def _hits(result, metric: str) -> list[bool]:
-    return [o == metric for o in result.per_episode["outcome"]]
-
-
 def _margin_row(margin: float, rows: list, plain: list) -> dict:
     out = {"margin": margin, "per_run": [{m: 100.0 * r.rates[m].rate for m in METRICS} for r in rows],
            "own_switch_share": describe([100.0 * (r.chosen_actions or {}).get("switch right", 0.0) for r in rows])}
     for m in METRICS:
         out[m] = describe([100.0 * r.rates[m].rate for r in rows], PERCENT)
         if margin:
-            out[f"{m}_vs_0"] = compare_paired([_hits(r, m) for r in rows], [_hits(r, m) for r in plain])
+            out[f"{m}_vs_0"] = compare_paired([hits(r, m) for r in rows], [hits(r, m) for r in plain])
     return out
 
 
