@@ -13,11 +13,9 @@ and ``--saved`` does that again from an earlier output's outcomes without drivin
 from __future__ import annotations
 
 import argparse
-import dataclasses
 import json
 from pathlib import Path
 
-from advdrive.agents import GreedyAgent
 from advdrive.evaluation import run_episodes_together
 from advdrive.files import write_text_atomic
 from advdrive.policies import agent_scenario, load_agent
@@ -66,8 +64,7 @@ def _drive(args, intervals: list[int]) -> dict:
     seed = SPLITS[args.split].base
     by_interval = {}
     for k in sorted(set(intervals) | {trained}):  # one pass per interval: the env wrappers differ
-        asked = [GreedyAgent(a.q_net, dataclasses.replace(a.cfg, decision_interval=k), run_dirs=a.run_dirs)
-                 for a in agents]
+        asked = [a.at_interval(k) for a in agents]
         by_interval[k] = run_episodes_together(asked, args.episodes, seed=seed, config=config, progress=False)
     return {"runs": args.runs, "agent": agents[0].cfg.agent, "trained_interval": trained, "split": args.split,
             "seed": seed, "episodes": args.episodes, "set": args.set,

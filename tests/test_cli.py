@@ -151,3 +151,25 @@ def test_a_preset_sets_observation_fields_of_the_scenario_and_set_goes_on_top(tm
     a, b = (json.loads((tmp_path / d / "config.json").read_text()) for d in "ab")
     assert a["n_step"] == 3 and a["scenario"]["grid_motion_channel"] is True and a["scenario"]["max_steps"] == 100
     assert b["scenario"]["grid_motion_channel"] is False
+
+
+def test_evaluate_asks_a_trained_agent_at_another_decision_interval(tmp_path, capsys):
+    """H20a's question from the command line: the committed 128 ms network asked every simulator step drives the
+    same episodes differently, the JSON records both intervals, and a planner, which has no interval, is
+    refused."""
+    out = {k: tmp_path / f"i{k}.json" for k in (8, 1)}
+    for k, path in out.items():
+        extra = ["--decision-interval", "1"] if k == 1 else []
+        assert main(["evaluate", "--policy", "primitive", "--checkpoint", "pretrained:primitive/seed0", "--episodes",
+                     "3", "--num-envs", "3", "--out", str(path), *extra]) == 0
+    coarse, fine = (json.loads(out[k].read_text()) for k in (8, 1))
+    assert coarse["policy_settings"]["decision_interval"] == coarse["trained"]["decision_interval"] == 8
+    assert fine["policy_settings"]["decision_interval"] == 1 and fine["trained"]["decision_interval"] == 8
+    assert fine["per_episode"]["seed"] == coarse["per_episode"]["seed"]  # the same episodes
+    assert fine["per_episode"] != coarse["per_episode"]  # driven differently: 16 ms decisions change the drive
+    capsys.readouterr()
+    assert main(["evaluate", "--policy", "p1", "--decision-interval", "1", "--episodes", "1"]) == 2
+    assert "--decision-interval asks a trained agent" in capsys.readouterr().err
+    with pytest.raises(SystemExit):
+        main(["evaluate", "--policy", "primitive", "--checkpoint", "pretrained:primitive/seed0",
+              "--decision-interval", "0"])

@@ -71,6 +71,11 @@ def cmd_evaluate(args: argparse.Namespace) -> int:
     config = agent_scenario(trained.scenario, args.set, args.checkpoint) if trained else \
         ScenarioConfig.from_overrides(args.set)
     policies = {name: resolve(name, config, args.checkpoint) for name in names}  # fail before any run
+    if args.decision_interval is not None:
+        if trained is None:
+            raise ValueError("--decision-interval asks a trained agent (--checkpoint RUN_DIR) for its decision every "
+                             "K simulator steps; a planner or scripted policy already acts every step")
+        policies = {name: p.at_interval(args.decision_interval) for name, p in policies.items()}
     seed = episode_seed(args)
     results = [run_episodes(policy, args.episodes, seed=seed, num_envs=args.num_envs, config=config,
                             policy_name=name) for name, policy in policies.items()]
@@ -197,6 +202,9 @@ def build_parser() -> argparse.ArgumentParser:
     ev.add_argument("--checkpoint", type=checkpoint_path, metavar="RUN_DIR",
                     help="the training run of an agent policy (primitive, ours-p1, ours-p3): its directory or "
                     "model.safetensors, or pretrained:NAME for a model shipped with the package")
+    ev.add_argument("--decision-interval", type=positive_int, metavar="K",
+                    help="ask the trained agent every K simulator steps (1: every 16 ms) instead of at the interval "
+                    "it was trained at; its observation does not depend on the interval (docs/single-step.md, H20a)")
     ev.set_defaults(func=cmd_evaluate)
 
     from .agents import AGENTS, PRESETS

@@ -5,6 +5,7 @@ evaluation, recordings, explanations and human-vs-agent comparisons.
 
 from __future__ import annotations
 
+import dataclasses
 from pathlib import Path
 
 import gymnasium as gym
@@ -133,6 +134,12 @@ class GreedyAgent:
             raise ValueError("agents evaluated together must share their config (apart from the seed)")
         return GreedyAgent([self.q_net, *(o.q_net for o in others)], self.cfg,
                            [self.name, *(o.name for o in others)], [*self.run_dirs, *(o.run_dirs[0] for o in others)])
+
+    def at_interval(self, steps: int) -> GreedyAgent:
+        """The same networks asked for a decision every ``steps`` simulator steps: only the env wrappers
+        change, since what the network observes does not depend on the interval."""
+        return GreedyAgent(self.q_nets, dataclasses.replace(self.cfg, decision_interval=steps), self.names,
+                           self.run_dirs)
 
     def wrap_env(self, env):
         return wrap_env(env, self.cfg)
