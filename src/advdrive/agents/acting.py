@@ -5,6 +5,7 @@ evaluation, recordings, explanations and human-vs-agent comparisons.
 
 from __future__ import annotations
 
+import copy
 import dataclasses
 from pathlib import Path
 
@@ -138,8 +139,9 @@ class GreedyAgent:
     def at_interval(self, steps: int) -> GreedyAgent:
         """The same networks asked for a decision every ``steps`` simulator steps: only the env wrappers
         change, since what the network observes does not depend on the interval."""
-        return GreedyAgent(self.q_nets, dataclasses.replace(self.cfg, decision_interval=steps), self.names,
-                           self.run_dirs)
+        asked = copy.copy(self)  # a subclass keeps its own state (a margin agent its margins)
+        asked.cfg = dataclasses.replace(self.cfg, decision_interval=steps)
+        return asked
 
     def wrap_env(self, env):
         return wrap_env(env, self.cfg)
