@@ -97,15 +97,21 @@ def test_the_probability_of_improvement_and_its_interval_are_rliables():
     from rliable import library as rliable  # in the test extra
     from rliable import metrics
 
-    a, b = np.array([1.0, 2.0, 3.0, 4.0, 5.0]), np.array([3.0, 4.0, 5.0, 6.0, 7.0])
+    # Both intervals are Monte Carlo bootstraps drawn by different generators (and arch's draws change between
+    # its releases), so the comparison needs a statistic whose bootstrap quantiles are smooth: 20 runs a side,
+    # not 5 (there one resample more or less moves the 97.5% quantile by 0.05), and 2,000 resamples. Over
+    # rliable's seeds 0-7 its bounds then move by at most 0.01 around ours.
+    rng = np.random.default_rng(0)
+    a, b = rng.normal(0.0, 1.0, 20), rng.normal(0.5, 1.0, 20)
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
         point, interval = rliable.get_interval_estimates(
             {"x": (a[:, None], b[:, None])}, lambda x, y: np.array([metrics.probability_of_improvement(x, y)]),
-            reps=500, random_state=np.random.RandomState(0))
+            reps=2000, random_state=np.random.RandomState(0))
     ours = stats.probability_of_improvement_interval(a, b)
-    assert ours["value"] == pytest.approx(point["x"][0]) == pytest.approx(0.18)
-    assert ours["interval"] == pytest.approx([interval["x"][0][0], interval["x"][1][0]], abs=0.05)
+    assert ours["value"] == pytest.approx(point["x"][0]) == pytest.approx(0.26)
+    assert ours["interval"] == pytest.approx([interval["x"][0][0], interval["x"][1][0]], abs=0.03)
+    assert stats.probability_of_improvement_interval([1, 2, 3, 4, 5], [3, 4, 5, 6, 7])["value"] == pytest.approx(0.18)
 
 
 def test_the_performance_profile_and_its_band_are_rliables():
