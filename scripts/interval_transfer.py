@@ -19,9 +19,17 @@ from pathlib import Path
 from advdrive.evaluation import run_episodes_together
 from advdrive.files import write_text_atomic
 from advdrive.policies import agent_scenario, load_agent
-from advdrive.research.variants import METRICS, add_run_arguments, hits
+from advdrive.research.variants import (
+    AGAINST_HELP,
+    METRICS,
+    add_run_arguments,
+    against,
+    against_line,
+    hits,
+    saved_outcomes,
+)
 from advdrive.seeds import SPLITS
-from advdrive.stats import PERCENT, compare_learners, compare_paired, describe, format_mean
+from advdrive.stats import PERCENT, compare_paired, describe, format_mean
 
 
 def main() -> None:
@@ -29,12 +37,7 @@ def main() -> None:
     add_run_arguments(parser, runs_nargs="*")
     parser.add_argument("--intervals", default="8,4,2,1", help="comma-separated simulator steps per decision")
     parser.add_argument("--against", metavar="RESULTS", action="append", default=[],
-                        help="an `advdrive reproduce` output's evaluations.json, a sweep's results folder of one "
-                             "agent and p (seedN.json) or this script's --out, on the same episodes: each interval "
-                             "is also set against those runs of the same agent (of this script's: at the same "
-                             "interval), paired over the episodes; RESULTS@POLICY: another policy of an "
-                             "evaluations.json or this script's output (a planner: @p3; another agent: "
-                             "@primitive); may be given more than once")
+                        help=AGAINST_HELP + " (this script's: at the same interval)")
     parser.add_argument("--saved", metavar="OUT_JSON", help="instead of driving: this script's earlier output, "
                         "whose per-episode outcomes are set against --against again (a test split is not read twice)")
     args = parser.parse_args()
@@ -72,17 +75,9 @@ def _drive(args, intervals: list[int]) -> dict:
 
 
 def _against(given: str, mine: list[list[str]], agent: str, report: dict, interval: int) -> dict:
-    """This interval's runs against another output's on the same episodes. Against a planner (one run) a paired
-    t-test over seeds; against other training runs Welch over seeds (the runs are independent), as
-    ``advdrive claims`` does; the exact McNemar test over the episode pairs beside either."""
+    """This interval's runs against another output's on the same episodes (:func:`against`)."""
     path, _, policy = given.partition("@")
-    other = _other_runs(Path(path), policy or agent, report["seed"], report["episodes"], interval)
-    planner = len(other) == 1  # a planner's one run; training runs are one per seed
-    compare = compare_paired if planner else compare_learners
-    out = {"file": given, "test": "paired t over seeds" if planner else "Welch over seeds"}
-    for m in METRICS:
-        out[m] = compare([[o == m for o in x] for x in mine], [[o == m for o in x] for x in other])
-    return out
+    return against(given, mine, _other_runs(Path(path), policy or agent, report["seed"], report["episodes"], interval))
 
 
 def _other_runs(path: Path, agent: str, seed: int, episodes: int, interval: int) -> list[list[str]]:
@@ -97,18 +92,7 @@ def _other_runs(path: Path, agent: str, seed: int, episodes: int, interval: int)
         if not rows or "outcomes" not in rows[0]["per_run"][0]:
             raise SystemExit(f"{path} has no per-episode outcomes at interval {interval}")
         return [run["outcomes"] for run in rows[0]["per_run"]]
-    if path.is_dir():  # a sweep's results folder of one agent and p: seedN.json, each with its "evaluation"
-        files = sorted(path.glob("seed*.json"), key=lambda f: int(f.stem[4:]))
-        runs = [json.loads(f.read_text())["evaluation"] for f in files]
-    else:
-        runs = saved.get(agent)
-    if not runs:
-        raise SystemExit(f"{path} holds no results of {agent!r}")
-    wrong = [r["seed"] for r in runs if r["seed"] != seed or r["episodes"] != episodes]
-    if wrong:
-        raise SystemExit(f"{path}: {agent}'s episodes are not these ({len(runs)} runs; they start at env seed "
-                         f"{runs[0]['seed']}, {runs[0]['episodes']} each; these: {seed}, {episodes})")
-    return [r["per_episode"]["outcome"] for r in runs]
+    return saved_outcomes(path, saved, agent, seed, episodes)
 
 
 def _row(interval: int, rows: list, trained: list, is_trained: bool) -> dict:
@@ -128,11 +112,7 @@ def _line(row: dict) -> str:
             c = row[f"{m}_vs_trained"]
             text += (f"; {m} against the trained interval: {c['difference']:+.2f} [{c['low']:+.2f}, "
                      f"{c['high']:+.2f}], p = {c['p']:.2g} (McNemar {c['mcnemar']['p']:.2g})")
-    for other in row["against"]:
-        for m in ("collision", "success"):
-            c = other[m]
-            text += (f"; {m} against {other['file']}: {c['difference']:+.2f} [{c['low']:+.2f}, "
-                     f"{c['high']:+.2f}], {other['test']} p = {c['p']:.2g} (McNemar {c['mcnemar']['p']:.2g})")
+    text += against_line(row["against"])
     return text
 
 

@@ -11,7 +11,7 @@ from advdrive import PlacedVehicle, Scene
 from advdrive.config import ScenarioConfig
 from advdrive.research import ablation
 from advdrive.research.causes import cause, classify, met_vehicle
-from advdrive.sim.layout import ACCELERATE, NO_ACTION, SWITCH_RIGHT
+from advdrive.sim.layout import ACCELERATE, DECELERATE, NO_ACTION, SWITCH_RIGHT
 
 CARS = ScenarioConfig(adversary_lane_change_prob=0.0)
 
@@ -277,6 +277,29 @@ def test_the_switch_margin_holds_back_a_switch_that_does_not_beat_the_others_by_
         SwitchMarginAgent.of(GreedyAgent(net, cfg), [-1.0])
     with pytest.raises(ValueError, match="margin agents"):
         agent.stacked_with([GreedyAgent(net, cfg)])
+
+
+def test_the_planner_default_takes_the_option_unless_another_action_beats_it_by_the_margin():
+    import torch
+
+    from advdrive.agents import DQNConfig, GreedyAgent, q_network
+    from advdrive.research.margin import PlannerDefaultAgent, SwitchMarginAgent
+
+    cfg = DQNConfig(agent="ours-p3")
+    net = q_network(cfg.obs_size, cfg.n_actions, hidden_sizes=())
+    with torch.no_grad():  # whatever it sees: decelerate 2.0, the P3 option 1.2, the others 0
+        net[0].weight.zero_()
+        net[0].bias.copy_(torch.tensor([0.0, 0.0, 2.0, 0.0, 1.2]))
+    agent = PlannerDefaultAgent.of(GreedyAgent(net, cfg), [0.0, 0.5, 1.0])
+    obs = np.zeros((3, *cfg.scenario.grid_shape), dtype=np.float32)  # one env per margin
+    for switching in (np.zeros(3, dtype=bool), np.ones(3, dtype=bool)):  # the bonus holds at every decision
+        assert agent(obs, {"switching": switching}).tolist() == [DECELERATE, DECELERATE, 4]  # 1.2 + 1.0 > 2.0
+    np.testing.assert_allclose(agent.last_q[:, 4], 1.2)  # the values it reports are the network's
+    with pytest.raises(ValueError, match="planner options"):
+        PlannerDefaultAgent.of(GreedyAgent(q_network(DQNConfig().obs_size, 4, hidden_sizes=()),
+                                            DQNConfig(agent="primitive")), [1.0])
+    with pytest.raises(ValueError, match="one kind"):
+        agent.stacked_with([SwitchMarginAgent.of(GreedyAgent(net, cfg), [1.0])])
 
 def test_the_trend_per_halving_of_the_interval_recovers_a_known_slope():
     from advdrive.research import intervals
