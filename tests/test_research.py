@@ -417,3 +417,40 @@ def test_early_training_rates_count_each_seeds_first_episodes_once(tmp_path):
     run(reproduce_runs / "full-tuned" / "ours-p3-seed0", "ours-p3", 0, [(i, "success") for i in range(4)], p=0.01)
     rates = early_rates([ablation_runs, reproduce_runs], episodes=4)
     assert rates == {("a", "ours-p1", 0.0): [25.0, 50.0], ("full-tuned", "ours-p3", 0.01): [0.0]}  # in seed order
+
+
+def test_a_planner_default_past_every_gap_drives_as_its_planner_alone():
+    from advdrive.agents import DQNConfig, GreedyAgent, q_network
+    from advdrive.evaluation import run_episodes, run_episodes_together
+    from advdrive.policies import resolve
+    from advdrive.research.margin import PlannerDefaultAgent
+
+    cfg = DQNConfig(agent="ours-p3")  # an untrained network: its own choices are arbitrary, the bonus beats them
+    agent = PlannerDefaultAgent.of(GreedyAgent(q_network(cfg.obs_size, cfg.n_actions, hidden_sizes=(8,)), cfg), [1e6])
+    config = cfg.scenario.replace(adversary_lane_change_prob=0.05)
+    ours = run_episodes_together([agent], 4, seed=7, config=config, progress=False)[0]
+    p3 = run_episodes(resolve("p3", config), 4, seed=7, config=config, progress=False)
+    assert ours.per_episode["outcome"] == p3.per_episode["outcome"]
+    assert ours.per_episode["mean_speed_kmh"] == pytest.approx(p3.per_episode["mean_speed_kmh"])
+    assert ours.chosen_actions["p3"] == 1.0 and sum(ours.chosen_actions.values()) == 1.0
+
+
+def test_saved_outcomes_reads_each_output_kind_and_refuses_other_episodes(tmp_path):
+    from advdrive.research.variants import saved_outcomes
+
+    def run(outcomes, seed=5):
+        return {"policy": "p3", "seed": seed, "episodes": len(outcomes), "per_episode": {"outcome": outcomes}}
+
+    one = run(["success", "collision"])
+    assert saved_outcomes(tmp_path / "x.json", one, "p3", 5, 2) == [["success", "collision"]]  # evaluate, one policy
+    assert saved_outcomes(tmp_path / "x.json", {"p3": one}, "p3", 5, 2) == [["success", "collision"]]  # several
+    assert saved_outcomes(tmp_path / "x.json", {"p3": [one, one]}, "p3", 5, 2) == [["success", "collision"]] * 2
+    folder = tmp_path / "sweep"
+    folder.mkdir()
+    for k in (10, 2):  # seed10 sorts after seed2
+        (folder / f"seed{k}.json").write_text(json.dumps({"evaluation": run(["timeout", f"s{k}"])}))
+    assert saved_outcomes(folder, {}, "p3", 5, 2) == [["timeout", "s2"], ["timeout", "s10"]]
+    with pytest.raises(SystemExit, match="holds no results of 'p1'"):
+        saved_outcomes(tmp_path / "x.json", {"p3": one}, "p1", 5, 2)
+    with pytest.raises(SystemExit, match="episodes are not these"):
+        saved_outcomes(tmp_path / "x.json", one, "p3", 6, 2)
