@@ -136,6 +136,11 @@ ARMS |= {
     # committed p = 0.01 headline networks (interval 8, 10,000 episodes; pretrained:AGENT/seedN); a p = 0.01 arm
     "tuned_i1_nstep24_gamma9987_slow_al_eps8_from8p01": _tuned(**SLOW_AL_EPS8,
                                                                init_from="pretrained:{agent}/seed{seed}"),
+    # H24, the same curriculum with a safety breaking as costly as the other failures (-10, the paper's -1): the
+    # cheap exit out of a scene that looks like a crash is gone; a deviation from the paper's reward
+    "tuned_i1_nstep24_gamma9987_slow_al_eps8_from8p01_safety10": _tuned(
+        **SLOW_AL_EPS8, init_from="pretrained:{agent}/seed{seed}",
+        scenario={**PRESETS["tuned"]["scenario"], "safety_reward": -10.0}),
     # the decision-interval axis at the same horizon in simulated time: interval k, n = 24 / k, gamma = 0.99 ** (k / 8)
     "tuned_i2_nstep12_gamma9975": _tuned(decision_interval=2, n_step=12, gamma=0.99749),
     "tuned_i4_nstep6_gamma9950": _tuned(decision_interval=4, n_step=6, gamma=0.99499),
