@@ -23,29 +23,22 @@ from pathlib import Path
 from advdrive.evaluation import run_episodes, run_episodes_together
 from advdrive.files import write_text_atomic
 from advdrive.policies import agent_scenario, load_agent, resolve
+from advdrive.research import variants
 from advdrive.research.margin import PlannerDefaultAgent, SwitchMarginAgent
-from advdrive.research.variants import (
-    AGAINST_HELP,
-    METRICS,
-    add_run_arguments,
-    against,
-    against_line,
-    hits,
-    saved_outcomes,
-)
+from advdrive.research.variants import METRICS, hits
 from advdrive.seeds import SPLITS
 from advdrive.stats import PERCENT, compare_paired, describe, format_mean
 
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    add_run_arguments(parser, split_help="test only for a final table, with a margin chosen on the other two "
-                                         "(the runs' test-reads.jsonl records the read)")
+    variants.add_run_arguments(parser, split_help="test only for a final table, with a margin chosen on the other "
+                                                  "two (the runs' test-reads.jsonl records the read)")
     parser.add_argument("--margins", default="0,1,2,4", help="comma-separated Q-units, 0 first (the plain greedy)")
     parser.add_argument("--on", choices=sorted(RULES), default="switch",
                         help="switch: a handicap on the own switch right (H18); planner: a bonus on the planner "
                              "option (H23)")
-    parser.add_argument("--against", metavar="RESULTS", action="append", default=[], help=AGAINST_HELP)
+    parser.add_argument("--against", metavar="RESULTS", action="append", default=[], help=variants.AGAINST_HELP)
     parser.add_argument("--planners", default="", help="comma-separated planners (p1, p2, p3) to drive on the same "
                         "episodes; each margin is set against each of them, paired over the episodes")
     args = parser.parse_args()
@@ -75,7 +68,7 @@ def main() -> None:
     for row in report["margins"]:
         mine = [run["outcomes"] for run in row["per_run"]]
         if args.against or driven:
-            row["against"] = [against(name, mine, outcomes) for name, outcomes in driven.items()]
+            row["against"] = [variants.against(name, mine, outcomes) for name, outcomes in driven.items()]
             agent = agents[0].cfg.agent
             row["against"] += [_against(given, mine, agent, seed, args.episodes) for given in args.against]
         print(_line(row))
@@ -88,7 +81,7 @@ RULES = {"switch": SwitchMarginAgent, "planner": PlannerDefaultAgent}
 def _against(given: str, mine: list[list[str]], agent: str, seed: int, episodes: int) -> dict:
     path, _, policy = given.partition("@")
     saved = {} if Path(path).is_dir() else json.loads(Path(path).read_text())
-    return against(given, mine, saved_outcomes(Path(path), saved, policy or agent, seed, episodes))
+    return variants.against(given, mine, variants.saved_outcomes(Path(path), saved, policy or agent, seed, episodes))
 
 
 def _share(rows: list, actions: list[str]) -> dict:
@@ -118,7 +111,7 @@ def _line(row: dict) -> str:
             c = row[f"{m}_vs_0"]
             text += (f"; {m} against 0: {c['difference']:+.2f} [{c['low']:+.2f}, {c['high']:+.2f}], "
                      f"p = {c['p']:.2g} (McNemar {c['mcnemar']['p']:.2g})")
-    return text + against_line(row.get("against", []))
+    return text + variants.against_line(row.get("against", []))
 
 
 if __name__ == "__main__":
