@@ -22,9 +22,10 @@ from pathlib import Path
 
 from advdrive.evaluation import run_episodes, run_episodes_together
 from advdrive.files import write_text_atomic
+from advdrive.planners import make_planner
 from advdrive.policies import agent_scenario, load_agent, resolve
 from advdrive.research import variants
-from advdrive.research.margin import PlannerDefaultAgent, SwitchMarginAgent
+from advdrive.research.margin import PlannerDefaultAgent, SwitchMarginAgent, SwitchVetoAgent
 from advdrive.research.variants import METRICS, hits
 from advdrive.seeds import SPLITS
 from advdrive.stats import PERCENT, compare_paired, describe, format_mean
@@ -37,7 +38,7 @@ def main() -> None:
     parser.add_argument("--margins", default="0,1,2,4", help="comma-separated Q-units, 0 first (the plain greedy)")
     parser.add_argument("--on", choices=sorted(RULES), default="switch",
                         help="switch: a handicap on the own switch right (H18); planner: a bonus on the planner "
-                             "option (H23)")
+                             "option (H23); veto: P3 checks the own switches that win by less than the margin (H25)")
     parser.add_argument("--against", metavar="RESULTS", action="append", default=[], help=variants.AGAINST_HELP)
     parser.add_argument("--planners", default="", help="comma-separated planners (p1, p2, p3) to drive on the same "
                         "episodes; each margin is set against each of them, paired over the episodes")
@@ -55,6 +56,9 @@ def main() -> None:
         policies = [RULES[args.on].of(a, [m]) for a in agents for m in margins]  # block r * len(margins) + k
     except ValueError as error:
         raise SystemExit(f"--on {args.on}: {error}") from None
+    if args.on == "veto":
+        check = make_planner("p3", config)
+        policies = [p.checked_by(check) for p in policies]
     seed = SPLITS[args.split].base
     planners = {name: resolve(name, config) for name in filter(None, args.planners.split(","))}
     results = run_episodes_together(policies, args.episodes, seed=seed, config=config, progress=False)
@@ -75,7 +79,7 @@ def main() -> None:
     write_text_atomic(Path(args.out), json.dumps(report, indent=1))
 
 
-RULES = {"switch": SwitchMarginAgent, "planner": PlannerDefaultAgent}
+RULES = {"switch": SwitchMarginAgent, "planner": PlannerDefaultAgent, "veto": SwitchVetoAgent}
 
 
 def _against(given: str, mine: list[list[str]], agent: str, seed: int, episodes: int) -> dict:

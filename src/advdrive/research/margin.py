@@ -6,7 +6,9 @@
   switch whose value only just tops the others is taken at the first step noise lifts it over them. It leaves
   the planners' suggestions (the options) and every decision during a lane change already running as they were.
 - H23, :class:`PlannerDefaultAgent`: the agent takes its planner's suggestion (the option) unless another action
-  beats it by ``margin`` Q-units: the planner by default, the learner's override only where it is sure."""
+  beats it by ``margin`` Q-units: the planner by default, the learner's override only where it is sure.
+- H25, :class:`SwitchVetoAgent`: a planner checks the agent's own lane changes, the ones that beat the other
+  actions by less than ``margin``; where it would not switch now, the agent does what it suggests."""
 
 from __future__ import annotations
 
@@ -73,4 +75,36 @@ class PlannerDefaultAgent(MarginAgent):
 
     def _acting(self, q: np.ndarray, margin: np.ndarray, infos: dict) -> np.ndarray:
         q[:, N_ACTIONS:] += margin[:, None]
+        return q
+
+
+class SwitchVetoAgent(MarginAgent):
+    """H25: a planner checks the agent's own lane change. Where the greedy choice is the agent's own switch right
+    (no lane change under way) and it beats every other action by less than the margin, the planner is asked; if
+    its suggestion now is not a switch, the agent does what it suggests. Margin 0 is the agent as trained; a
+    margin past every action gap checks every own switch. Give the planner with :meth:`checked_by`."""
+
+    planner = None
+
+    def checked_by(self, planner) -> SwitchVetoAgent:
+        self.planner = planner
+        return self
+
+    def stacked_with(self, others: list[GreedyAgent]) -> SwitchVetoAgent:
+        planners = {id(o.planner) for o in [self, *others] if isinstance(o, SwitchVetoAgent)}
+        if len(planners) != 1:
+            raise ValueError("veto agents evaluated together must be checked by one planner")
+        return super().stacked_with(others).checked_by(self.planner)
+
+    def _acting(self, q: np.ndarray, margin: np.ndarray, infos: dict) -> np.ndarray:
+        if self.planner is None:
+            raise ValueError("a switch veto needs its planner: SwitchVetoAgent.of(agent, margins).checked_by(p3)")
+        switching = np.asarray(infos.get("switching", np.zeros(len(q), dtype=bool)), dtype=bool)
+        gap = q[:, SWITCH_RIGHT] - np.delete(q, SWITCH_RIGHT, axis=1).max(axis=1)
+        asked = np.flatnonzero((q.argmax(axis=1) == SWITCH_RIGHT) & ~switching & (gap < margin))
+        if asked.size:
+            suggestion = np.asarray(self.planner.batch(None, infos, asked))
+            vetoed, instead = asked[suggestion != SWITCH_RIGHT], suggestion[suggestion != SWITCH_RIGHT]
+            q[vetoed] = -np.inf
+            q[vetoed, instead] = 0.0  # the planner's primitive is the only one left
         return q
