@@ -419,6 +419,42 @@ def test_early_training_rates_count_each_seeds_first_episodes_once(tmp_path):
     assert rates == {("a", "ours-p1", 0.0): [25.0, 50.0], ("full-tuned", "ours-p3", 0.01): [0.0]}  # in seed order
 
 
+def test_the_switch_veto_asks_the_planner_only_about_own_switches_that_win_by_less_than_the_margin():
+    import torch
+
+    from advdrive.agents import DQNConfig, GreedyAgent, q_network
+    from advdrive.research.margin import SwitchVetoAgent
+
+    class Planner:  # suggests decelerate in env 0 of each block, switch right in env 1; notes what it was asked
+        asked = []
+
+        def batch(self, obs, infos, rows):
+            self.asked.append(list(rows))
+            return np.where(np.asarray(rows) % 2 == 0, DECELERATE, SWITCH_RIGHT)
+
+    cfg = DQNConfig(agent="primitive")
+    net = q_network(cfg.obs_size, cfg.n_actions, hidden_sizes=())
+    with torch.no_grad():  # whatever it sees: switch right 1.5, no action 1.0 (a gap of 0.5), the others 0
+        net[0].weight.zero_()
+        net[0].bias.copy_(torch.tensor([0.0, 1.0, 0.0, 1.5]))
+    planner = Planner()
+    agent = SwitchVetoAgent.of(GreedyAgent(net, cfg), [0.0, 0.4, 0.6]).checked_by(planner)
+    obs = np.zeros((6, *cfg.scenario.grid_shape), dtype=np.float32)  # two envs per margin
+    idle = {"switching": np.zeros(6, dtype=bool)}
+    # margins 0 and 0.4 do not reach the gap; at 0.6 the planner is asked and overrules in env 4 only
+    assert agent(obs, idle).tolist() == [SWITCH_RIGHT] * 4 + [DECELERATE, SWITCH_RIGHT]
+    assert planner.asked == [[4, 5]]
+    np.testing.assert_allclose(agent.last_q[:, SWITCH_RIGHT], 1.5)
+    under_way = {"switching": np.array([False, True] * 3)}  # a lane change already running is not checked
+    assert agent(obs, under_way).tolist() == [SWITCH_RIGHT] * 4 + [DECELERATE, SWITCH_RIGHT]
+    assert planner.asked[-1] == [4]
+    with pytest.raises(ValueError, match="needs its planner"):
+        SwitchVetoAgent.of(GreedyAgent(net, cfg), [1.0])(obs[:1], {"switching": np.zeros(1, dtype=bool)})
+    with pytest.raises(ValueError, match="one planner"):
+        agent.stacked_with([SwitchVetoAgent.of(GreedyAgent(net, cfg), [1.0]).checked_by(Planner())])
+    assert agent.stacked_with([SwitchVetoAgent.of(GreedyAgent(net, cfg), [1.0]).checked_by(planner)]).planner is planner
+
+
 def test_a_planner_default_past_every_gap_drives_as_its_planner_alone():
     from advdrive.agents import DQNConfig, GreedyAgent, q_network
     from advdrive.evaluation import run_episodes, run_episodes_together
