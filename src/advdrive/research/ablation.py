@@ -148,6 +148,8 @@ ARMS |= {
     "tuned_no_motion": _tuned(scenario={"grid_motion_channel": False}),
     "tuned_no_nstep": _tuned(n_step=1),
     "tuned_no_select": _tuned(snapshot_every=0),
+    # H26, H24's reward from the first episode: the tuned learner (interval 8) with a safety break at -10
+    "tuned_safety10": _tuned(scenario={**PRESETS["tuned"]["scenario"], "safety_reward": -10.0}),
 }
 # claim 1's control at 16 ms, p = 0: is it the option or the prior of trust that learns faster? H10's learner with
 # and without the prior, trained 1,000 episodes with exploration over all of them, which is the first 1,000
