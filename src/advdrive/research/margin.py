@@ -59,8 +59,7 @@ class SwitchMarginAgent(MarginAgent):
     """H18: the own switch right is handicapped by the margin, except during a lane change under way."""
 
     def _acting(self, q: np.ndarray, margin: np.ndarray, infos: dict) -> np.ndarray:
-        switching = np.asarray(infos.get("switching", np.zeros(len(q), dtype=bool)), dtype=bool)
-        q[:, SWITCH_RIGHT] -= np.where(switching, 0.0, margin)  # a change under way is not a new one
+        q[:, SWITCH_RIGHT] -= np.where(_switching(infos, len(q)), 0.0, margin)  # a change under way is not a new one
         return q
 
 
@@ -99,12 +98,16 @@ class SwitchVetoAgent(MarginAgent):
     def _acting(self, q: np.ndarray, margin: np.ndarray, infos: dict) -> np.ndarray:
         if self.planner is None:
             raise ValueError("a switch veto needs its planner: SwitchVetoAgent.of(agent, margins).checked_by(p3)")
-        switching = np.asarray(infos.get("switching", np.zeros(len(q), dtype=bool)), dtype=bool)
         gap = q[:, SWITCH_RIGHT] - np.delete(q, SWITCH_RIGHT, axis=1).max(axis=1)
-        asked = np.flatnonzero((q.argmax(axis=1) == SWITCH_RIGHT) & ~switching & (gap < margin))
+        asked = np.flatnonzero((q.argmax(axis=1) == SWITCH_RIGHT) & ~_switching(infos, len(q)) & (gap < margin))
         if asked.size:
             suggestion = np.asarray(self.planner.batch(None, infos, asked))
             vetoed, instead = asked[suggestion != SWITCH_RIGHT], suggestion[suggestion != SWITCH_RIGHT]
             q[vetoed] = -np.inf
             q[vetoed, instead] = 0.0  # the planner's primitive is the only one left
         return q
+
+
+def _switching(infos: dict, n: int) -> np.ndarray:
+    """Per env: is a lane change already under way (not a new decision to switch)?"""
+    return np.asarray(infos.get("switching", np.zeros(n, dtype=bool)), dtype=bool)
