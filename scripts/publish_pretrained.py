@@ -23,6 +23,7 @@ from advdrive.core.files import write_text_atomic
 from advdrive.core.pretrained import PRETRAINED_DIR, write_checksums
 from advdrive.experiment.jobs import JobSpec
 from advdrive.experiment.runner import run_path
+from advdrive.experiment.tables import read_results_json
 
 
 def main() -> None:
@@ -31,7 +32,7 @@ def main() -> None:
     parser.add_argument("results", type=Path)
     parser.add_argument("--agents", default="ours-p1,ours-p3,primitive")
     args = parser.parse_args()
-    evaluations = json.loads((args.results / "evaluations.json").read_text())
+    evaluations = read_results_json(args.results / "evaluations.json")  # or its committed .gz
     table = json.loads((args.results / "table1.json").read_text())
     published = []
     for agent in args.agents.split(","):

@@ -139,3 +139,43 @@ def test_against_sets_each_agent_against_the_same_agent_of_another_output(tmp_pa
     unpaired = _folder(tmp_path / "old", {"ours-p1": [5, 6, 4, 5, 6]}, paired=False)
     with pytest.raises(ValueError, match="not the same ones"):
         against(fine, unpaired)
+
+
+# ---- the committed summaries are gzipped (issue 35): every reader takes evaluations.json.gz
+def test_a_gzipped_evaluations_file_reads_as_the_plain_one_and_keeps_its_digest(tmp_path):
+    import gzip
+
+    from advdrive.core.files import read_bytes_or_gz
+    from advdrive.experiment.reproduce import input_digests
+
+    plain, packed = tmp_path / "plain", tmp_path / "packed"
+    plain.mkdir(), packed.mkdir()
+    text = json.dumps({"p3": [{"per_episode": {"outcome": ["success", "collision"]}}]}).encode()
+    (plain / "evaluations.json").write_bytes(text)
+    (packed / "evaluations.json.gz").write_bytes(gzip.compress(text, mtime=0))
+    assert read_bytes_or_gz(packed / "evaluations.json") == text
+    # table1.json names the file by the digest of what was written, so a gzipped copy still checks out
+    assert input_digests(packed)["evaluations.json"] == input_digests(plain)["evaluations.json"] is not None
+    (packed / "evaluations.json").write_bytes(b"{}")  # the plain file, where there, is the one read
+    assert read_bytes_or_gz(packed / "evaluations.json") == b"{}"
+    with pytest.raises(FileNotFoundError):
+        read_bytes_or_gz(tmp_path / "neither.json")
+    (tmp_path / "cut.json.gz").write_bytes(gzip.compress(text)[:20])
+    with pytest.raises(OSError, match="cut.json.gz is not a whole gzip file"):
+        read_bytes_or_gz(tmp_path / "cut.json")
+
+
+def test_the_committed_full_protocol_folder_regenerates_its_claims_from_the_gzipped_evaluations(tmp_path, monkeypatch):
+    import shutil
+    from pathlib import Path
+
+    committed = Path(__file__).resolve().parent.parent / "results" / "full"
+    assert (committed / "evaluations.json.gz").is_file() and not (committed / "evaluations.json").exists()
+    folder = tmp_path / "results" / "full"
+    shutil.copytree(committed, folder)
+    monkeypatch.chdir(tmp_path)  # claims.md names the folder as given: results/full, as committed
+    for name in ("claims.md", "claims.json"):
+        (folder / name).unlink()
+    claims(Path("results/full"))
+    for name in ("claims.md", "claims.json"):
+        assert (folder / name).read_bytes() == (committed / name).read_bytes(), name

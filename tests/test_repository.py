@@ -18,23 +18,14 @@ MB = 1_000_000
 MAX_FILE = 5 * MB
 # Shipped with the package: the 30 selected models of `--checkpoint pretrained:...` (about 21 MB).
 PRETRAINED = "src/advdrive/data/pretrained/"
-# Still tracked, removed by the next submission: one submission's diff is capped, so issue 35 removed the
-# exploratory checkpoints (results/carried/learner19*) first and leaves these four folders, the headline
-# interval-1 runs' light files (about 86 MB together), for the next one. Nothing may be added to this list.
-ALLOWED_UNTIL_NEXT_SUBMISSION = (
-    "results/carried/headline-i1-p0/",
-    "results/carried/headline-i1-p0.005/",
-    "results/carried/headline-i1-p0.01/",
-    "results/carried/headline-i1-p0.02/",
-)
 # What a run folder holds that must not be committed (advdrive.agents.checkpoint): the model and the
 # replay-buffer state (checkpoint/model.safetensors, checkpoint/state.safetensors), the snapshots
 # (snapshots/episode-*.safetensors) and the selected model (selected.safetensors); torch and numpy dumps
 # in case a tool writes one.
 CHECKPOINT_SUFFIXES = (".safetensors", ".pt", ".pth", ".ckpt", ".npz", ".npy", ".pkl")
-# Measured at issue 35 (lab/ and results/ reorganised, results/carried/learner19* removed): 40.1 MB tracked
-# outside the pretrained models and the allow-list. Room for a few more result folders, not for runs.
-MAX_TOTAL = 60 * MB
+# Issue 35: "the tracked tree outside data/pretrained/ under a stated total", 40 MB. Measured when results/carried/
+# left and the large evaluations.json were gzipped (read as evaluations.json.gz by every reader): 30.6 MB.
+MAX_TOTAL = 40 * MB
 
 
 @pytest.fixture(scope="module")
@@ -57,7 +48,7 @@ def tracked() -> dict[str, int]:
 
 
 def _exempt(path: str) -> bool:
-    return path.startswith(PRETRAINED) or path.startswith(ALLOWED_UNTIL_NEXT_SUBMISSION)
+    return path.startswith(PRETRAINED)
 
 
 def test_no_tracked_file_is_over_5_mb(tracked):
@@ -71,13 +62,7 @@ def test_no_checkpoint_or_replay_buffer_is_tracked_outside_the_pretrained_models
                          "with scripts/carry_runs.py (docs/development.md)")
 
 
-def test_the_allow_list_names_only_the_four_headline_interval1_folders():
-    assert len(ALLOWED_UNTIL_NEXT_SUBMISSION) <= 4
-    for folder in ALLOWED_UNTIL_NEXT_SUBMISSION:
-        assert folder.startswith("results/carried/headline-i1-p") and folder.endswith("/")
-
-
-def test_the_tracked_tree_stays_under_60_mb(tracked):
+def test_the_tracked_tree_outside_the_pretrained_models_stays_under_40_mb(tracked):
     total = sum(s for p, s in tracked.items() if not _exempt(p))
     largest = sorted(((s, p) for p, s in tracked.items() if not _exempt(p)), reverse=True)[:5]
     assert total <= MAX_TOTAL, f"{total / MB:.1f} MB tracked; largest: {largest}"

@@ -13,6 +13,7 @@ from pathlib import Path
 from typing import Any
 
 from advdrive.core.arguments import non_negative_int, positive_int
+from advdrive.core.files import read_bytes_or_gz
 
 __all__ = ["ScriptParser", "existing_dir", "finite_float", "float_list", "int_list", "non_negative_int",
            "positive_int", "read_json", "run_script", "share"]
@@ -48,9 +49,10 @@ def _refuse(prog: str, message: str) -> None:
 
 
 def read_json(path: str | Path) -> Any:
-    """A JSON file's contents; one that is not JSON is a ``ValueError`` naming it."""
+    """A JSON file's contents (or of ``path.gz``, where the repository keeps it gzipped); one that is not JSON is
+    a ``ValueError`` naming it."""
     try:
-        return json.loads(Path(path).read_text())
+        return json.loads(read_bytes_or_gz(path).decode())
     except (json.JSONDecodeError, UnicodeDecodeError) as err:
         raise ValueError(f"{path} is not a JSON file ({err})") from None
 

@@ -5,6 +5,7 @@ never leaves half a file (results, logs, configs, figures). Each write has a tem
 
 from __future__ import annotations
 
+import gzip
 import os
 import tempfile
 from collections.abc import Callable
@@ -23,6 +24,23 @@ def write_text_atomic(path: str | Path, text: str) -> None:
     except BaseException:
         Path(tmp).unlink(missing_ok=True)  # a failed write leaves nothing behind
         raise
+
+
+def read_bytes_or_gz(path: str | Path) -> bytes:
+    """The bytes of ``path``, or where only ``path.gz`` is there its uncompressed content: the repository keeps
+    its large result summaries gzipped (``evaluations.json.gz``), and whatever reads a summary takes either.
+    FileNotFoundError (for ``path``) where neither is there; a garbled ``.gz`` is an OSError naming it."""
+    path = Path(path)
+    try:
+        return path.read_bytes()
+    except FileNotFoundError:
+        packed = path.with_name(path.name + ".gz")
+        if not packed.is_file():
+            raise
+    try:
+        return gzip.decompress(packed.read_bytes())
+    except (gzip.BadGzipFile, EOFError) as err:  # EOFError: a .gz cut short
+        raise OSError(0, f"{packed} is not a whole gzip file ({err or 'cut short'})") from None
 
 
 def check_writable(path: str | Path, *, directory: bool = False, option: str = "--out") -> None:

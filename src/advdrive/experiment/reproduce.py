@@ -22,7 +22,7 @@ from typing import Any
 
 from advdrive.agents import AGENTS, learner_settings, parse_hp, preset, preset_agents, preset_scenario
 from advdrive.core.config import ScenarioConfig
-from advdrive.core.files import write_text_atomic
+from advdrive.core.files import read_bytes_or_gz, write_text_atomic
 from advdrive.core.ledger import test_reads
 from advdrive.core.locks import LOCK_FILE, folder_lock
 from advdrive.core.provenance import code_version
@@ -211,8 +211,9 @@ def remove_stale_outputs(out_dir: Path) -> None:
 
 
 def _sha256(path: Path) -> str | None:
+    """The digest of the file as written (a committed copy gzipped to ``path.gz`` has the same one)."""
     try:
-        return hashlib.sha256(path.read_bytes()).hexdigest()
+        return hashlib.sha256(read_bytes_or_gz(path)).hexdigest()
     except FileNotFoundError:
         return None
 

@@ -17,7 +17,7 @@ import numpy as np
 from advdrive.agents import AGENTS
 from advdrive.agents.policies import methods
 from advdrive.core import seeds
-from advdrive.core.files import save_figure_atomic
+from advdrive.core.files import read_bytes_or_gz, save_figure_atomic
 from advdrive.evaluate.evaluation import EvaluationResult
 from advdrive.evaluate.stats import format_mean, pooled
 from advdrive.planners import PLANNERS
@@ -217,9 +217,10 @@ def _curve_row_problem(row: dict[str, Any]) -> str | None:
 
 
 def read_results_json(path: Path) -> Any:
-    """A JSON file ``advdrive reproduce`` wrote (``table1.json``, ``evaluations.json``); a clear error else."""
+    """A JSON file ``advdrive reproduce`` wrote (``table1.json``, ``evaluations.json``, or that file gzipped
+    beside where it would be: ``evaluations.json.gz``); a clear error else."""
     try:
-        return json.loads(Path(path).read_text())
+        return json.loads(read_bytes_or_gz(path).decode())
     except OSError as err:
         raise ValueError(f"{path}: cannot read it ({err.strerror}); give a folder `advdrive reproduce` wrote") from None
     except (UnicodeDecodeError, json.JSONDecodeError) as err:
