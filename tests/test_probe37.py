@@ -94,6 +94,20 @@ def test_a_test_evaluation_writes_its_ledger_line_before_the_first_episode_even_
     assert line["episodes"] == 3 and line["first_seed"] == seeds.TEST.base
 
 
+def test_variants_of_one_run_driven_in_one_pass_note_one_reading_per_run(tmp_path):
+    """A lab rule at several margins drives one model as several policies in one pass (switch_margin.py wrote
+    a line per margin): the run read those episodes once, and its ledger says so once; each other run once."""
+    from advdrive.evaluate.evaluation import claim_read_once, note_test_reads
+
+    one, other = tmp_path / "one", tmp_path / "other"
+    one.mkdir(), other.mkdir()
+    variants = [TrainedStandIn(one), TrainedStandIn(one / ".." / "one"), TrainedStandIn(other), TrainedStandIn(one)]
+    note_test_reads(variants, 5, seeds.TEST.base, "test episodes")
+    assert [len(ledger.test_reads(folder)) for folder in (one, other)] == [1, 1]
+    claim_read_once(variants, 5, seeds.CONFIRMATION.base, "confirmation episodes")  # not refused as a second read
+    assert [len(ledger.reads(folder, "confirmation")) for folder in (one, other)] == [1, 1]
+
+
 def test_a_test_evaluation_of_a_run_whose_ledger_cannot_be_written_fails_before_any_episode(tmp_path, run, capsys):
     folder = tmp_path / "read-only"
     (folder / ledger.LEDGER_FILE).mkdir(parents=True)  # the ledger cannot be written (as root, chmod would not do)

@@ -297,3 +297,36 @@ def test_a_bad_init_from_of_one_seed_is_refused_when_the_jobs_are_made(tmp_path)
     with pytest.raises(ValueError, match="no pretrained model"):
         make_specs(["primitive"], [0], [0.01], train_episodes=10, test_episodes=5,
                    dqn={"init_from": "pretrained:bogus/seed{seed}"})
+
+
+# ---- #17: claims on a results folder that cannot be written ---------------------------------------------------
+def _unwritable(monkeypatch, folder: Path) -> None:
+    """``folder`` refuses new files, as a read-only mount does (chmod is no bar to root, who runs CI here)."""
+    import tempfile
+
+    made = tempfile.mkstemp
+
+    def mkstemp(*args, dir=None, **kwargs):
+        if dir is not None and Path(dir).resolve() == folder.resolve():
+            raise PermissionError(13, "Permission denied")
+        return made(*args, dir=dir, **kwargs)
+
+    monkeypatch.setattr(tempfile, "mkstemp", mkstemp)
+
+
+def test_claims_on_a_folder_that_cannot_be_written_names_it_and_writes_elsewhere_with_out(tmp_path, capsys,
+                                                                                           monkeypatch):
+    results = _folder(tmp_path / "shared", {"ours-p1": [4, 6, 5], "primitive": [9, 11, 10], "p3": [12]})
+    before = sorted(p.name for p in results.iterdir())
+    _unwritable(monkeypatch, results)
+    code, err = _run(["claims", results], capsys)
+    assert code == 2
+    _one_line(err, "RESULTS_DIR", str(results), "cannot write", "--out DIR")
+    out = tmp_path / "mine"
+    assert main(["claims", str(results), "--out", str(out)]) == 0
+    assert {"claims.md", "claims.json"} <= {p.name for p in out.iterdir()}
+    assert json.loads((out / "claims.json").read_text())["results"] == str(results)
+    other = _folder(tmp_path / "other" / "interval8", {"ours-p1": [5, 7, 6], "primitive": [9, 12, 10], "p3": [12]})
+    assert main(["claims", str(results), "--against", str(other), "--out", str(out)]) == 0
+    assert (out / "against-interval8.md").is_file()
+    assert sorted(p.name for p in results.iterdir()) == before  # nothing was written in the shared folder

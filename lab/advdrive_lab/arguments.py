@@ -13,7 +13,7 @@ from pathlib import Path
 from typing import Any
 
 from advdrive.core.arguments import non_negative_int, positive_int
-from advdrive.core.files import read_bytes_or_gz
+from advdrive.core.files import check_writable, read_bytes_or_gz
 
 __all__ = ["ScriptParser", "existing_dir", "finite_float", "float_list", "int_list", "non_negative_int",
            "positive_int", "read_json", "run_script", "share"]
@@ -24,6 +24,17 @@ class ScriptParser(argparse.ArgumentParser):
 
     def error(self, message: str):
         self.exit(2, f"{self.prog}: error: {message} (see {self.prog} --help)\n")
+
+    def parse_known_args(self, args=None, namespace=None):
+        """Parsed, and an ``--out`` that cannot be written refused now, before any episode is read."""
+        parsed, rest = super().parse_known_args(args, namespace)
+        out = getattr(parsed, "out", None)
+        if isinstance(out, (str, Path)):
+            try:
+                check_writable(out, directory=Path(out).is_dir())
+            except ValueError as err:
+                self.error(str(err))
+        return parsed, rest
 
 
 def run_script(main: Callable[[], Any]) -> None:

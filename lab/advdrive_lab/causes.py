@@ -23,8 +23,9 @@ import numpy as np
 from advdrive.core.config import MPS_TO_KMH, ScenarioConfig
 from advdrive.envs.decisions import step_watching
 from advdrive.envs.env import ENV_ID
-from advdrive.evaluate.evaluation import EpisodeSchedule, Policy, note_test_reads
+from advdrive.evaluate.evaluation import EpisodeSchedule, Policy
 from advdrive.sim import Scene
+from advdrive_lab.reading import before_reading
 
 EVENTS = ("collision", "safety")
 
@@ -65,6 +66,7 @@ def classify(policy: Policy, config: ScenarioConfig, episodes: int, seed: int, n
     ``scene`` when given; an agent in its own env, as :func:`advdrive.evaluate.evaluation.run_episodes` runs it)
     and classify every collision and safety breaking; returns the outcome counts, the causes as
     shares of episodes, and every event, with the vehicle met as it was one simulator step before."""
+    before_reading([policy], episodes, seed, "collision causes")
     env = gym.make_vec(ENV_ID, num_envs=num_envs, vectorization_mode="vector_entry_point", config=config)
     if hasattr(policy, "wrap_env"):
         env = policy.wrap_env(env)
@@ -89,7 +91,6 @@ def classify(policy: Policy, config: ScenarioConfig, episodes: int, seed: int, n
         obs, _, _, _, infos = step_watching(env, policy(obs, infos, rng), watch)
         schedule.start_next(env.unwrapped)
     env.close()
-    note_test_reads([policy], episodes, seed, "collision causes")
     done = state["done"]
     table = Counter((e["outcome"], e["cause"]) for e in events)
     return {"episodes": done, "outcomes": dict(outcomes),

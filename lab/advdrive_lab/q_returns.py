@@ -17,6 +17,7 @@ import numpy as np
 from advdrive.agents import GreedyAgent
 from advdrive.envs.env import ENV_ID
 from advdrive.sim.layout import SWITCH_RIGHT
+from advdrive_lab.reading import before_reading
 
 
 def discounted_returns(rewards: list[float], gamma: float) -> list[float]:
@@ -31,6 +32,7 @@ def discounted_returns(rewards: list[float], gamma: float) -> list[float]:
 def episodes_of(agent: GreedyAgent, episodes: int, seed: int, num_envs: int = 32) -> list[tuple[str, list]]:
     """(outcome, decisions) of ``episodes`` greedy episodes; a decision is (Q-values, chosen action,
     its reward, whether the ego was switching lane when it was taken)."""
+    before_reading([agent], episodes, seed, "Q against returns")
     env = agent.wrap_env(gym.make_vec(ENV_ID, num_envs=num_envs, vectorization_mode="vector_entry_point",
                                       config=agent.cfg.scenario))
     obs, infos = env.reset(seed=seed)

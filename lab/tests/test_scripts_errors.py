@@ -68,6 +68,10 @@ CASES = [
     ("switch_margin.py", ["{tmp}/run", "--margins", "1,2", *OUT], "--margins"),
     ("switch_margin.py", ["{tmp}/run", "--episodes", "-1", *OUT], "--episodes"),
     ("switch_margin.py", ["{tmp}/run", "--against", "{tmp}/missing.json", *OUT], "missing.json"),
+    # an --out that cannot be written is refused before any episode is read (issue 37, item 3)
+    ("switch_margin.py", ["{tmp}/run", "--split", "test", "--out", "{bad}/out.json"], "bad.json is a file"),
+    ("failure_strips.py", ["--policy", "p1", "--out", "{bad}/x.png"], "bad.json is a file"),
+    ("q_vs_returns.py", ["{tmp}/run", "--out", "{bad}/q.json"], "bad.json is a file"),
 ]
 
 

@@ -174,14 +174,19 @@ def _reproduce_pretrained(args: argparse.Namespace) -> int:
 def cmd_claims(args: argparse.Namespace) -> int:
     from advdrive.experiment.claims import against, against_markdown, claims, markdown
 
+    out = args.out or args.results
+    try:  # before the tests: a results folder that cannot be written is named, with the way out
+        check_writable(out, directory=True, option="--out" if args.out else "RESULTS_DIR")
+    except ValueError as err:
+        raise ValueError(f"{err}{'' if args.out else '; give --out DIR to write the claims elsewhere'}") from None
     if args.against:
-        found = against(args.results, args.against)
+        found = against(args.results, args.against, out)
         print(against_markdown(found))
-        print(f"wrote {args.results}/against-{Path(args.against).resolve().name}.md and .json")
+        print(f"wrote {out}/against-{Path(args.against).resolve().name}.md and .json")
         return 0
-    found = claims(args.results)
+    found = claims(args.results, out)
     print(markdown(found))
-    print(f"wrote {args.results}/claims.md and claims.json")
+    print(f"wrote {out}/claims.md and claims.json")
     return 0
 
 
@@ -258,6 +263,8 @@ def build_parser() -> argparse.ArgumentParser:
     cl.add_argument("results", metavar="RESULTS_DIR", help="where reproduce wrote table1.json (e.g. results/full)")
     cl.add_argument("--against", metavar="OTHER_DIR", help="instead: each agent against the same agent of another "
                     "reproduce output on the same test episodes (another decision interval or preset)")
+    cl.add_argument("--out", metavar="DIR", help="write claims.md and .json (or against-*) here, not in RESULTS_DIR "
+                    "(e.g. for a results folder you cannot write)")
     cl.set_defaults(func=cmd_claims)
 
     from advdrive.cli.human import register as register_human

@@ -14,6 +14,7 @@ from __future__ import annotations
 import math
 from collections.abc import Callable, Sequence
 from dataclasses import asdict, dataclass, field
+from pathlib import Path
 from typing import Any
 
 import gymnasium as gym
@@ -124,10 +125,20 @@ def note_test_reads(policies: Sequence[Policy], episodes: int, seed: int, what: 
     ledger cannot be written fails before any episode is read."""
     if seeds.split_of(seed) != "test":
         return
+    for run_dir in _runs_of(policies):
+        if run_dir is not None and not pretrained.is_pretrained(run_dir):  # shipped read-only
+            note_test_read(run_dir, what, episodes, seed)
+
+
+def _runs_of(policies: Sequence[Policy]) -> list:
+    """The run folders behind ``policies``, each once: variants of one model driven in one pass (a lab rule at
+    several margins) read its episodes once."""
+    found: dict = {}
     for policy in policies:
         for run_dir in getattr(policy, "run_dirs", ()):
-            if run_dir is not None and not pretrained.is_pretrained(run_dir):  # shipped read-only
-                note_test_read(run_dir, what, episodes, seed)
+            key = None if run_dir is None else Path(run_dir).resolve()
+            found.setdefault(key if key is not None else object(), run_dir)
+    return list(found.values())
 
 
 def claim_read_once(policies: Sequence[Policy], episodes: int, seed: int, what: str,
@@ -148,7 +159,7 @@ def claim_read_once(policies: Sequence[Policy], episodes: int, seed: int, what: 
                          f"env seed {seed:,} is of the {seeds.split_of(seed)} split")
     if seeds.split_of(seed) not in seeds.READ_ONCE:
         return
-    run_dirs = [run_dir for policy in policies for run_dir in getattr(policy, "run_dirs", ())]
+    run_dirs = _runs_of(policies)
     if run_dirs:
         note_read_once(run_dirs, seeds.split_of(seed), what, episodes, seed, reread)
 

@@ -59,7 +59,8 @@ def _sweep_folders(root: Path) -> list[Path]:
 
 def keep(runs: str | Path, archive: str | Path) -> list[str]:
     """Copy every finished job under ``runs`` (any sweep or reproduce folder below it) into ``archive``,
-    mirroring its paths; returns the jobs newly kept, as ``<folder>/<id>``. Files already kept are left."""
+    mirroring its paths; returns the jobs newly kept, as ``<folder>/<id>``, and those kept before whose ledger
+    has readings since (added to the kept ledger). Other files already kept are left."""
     runs, archive = Path(runs), Path(archive)
     if not runs.is_dir():
         raise ValueError(f"{runs} is not a folder of runs")
@@ -68,14 +69,34 @@ def keep(runs: str | Path, archive: str | Path) -> list[str]:
         for result in _finished_results(folder):
             job_id = result.relative_to(folder / "results").with_suffix("").as_posix()
             target = archive / result.relative_to(runs)
-            if target.exists():
-                continue
             run = _run_of(folder, job_id)
+            name = f"{folder.relative_to(runs).as_posix()}/{job_id}"
+            if target.exists():  # kept before: only readings made since then are new
+                kept_run = None if run is None else archive / run.relative_to(runs)
+                later = kept_run is not None and _merge_ledger(run / LEDGER_FILE, kept_run / LEDGER_FILE)
+                if later:
+                    kept.append(f"{name} (its ledger: {later} later reading(s))")
+                continue
             if run is not None:
                 _keep_run(run, archive / run.relative_to(runs))
             _copy(result, target)  # last: a kept result means its run is kept whole
-            kept.append(f"{folder.relative_to(runs).as_posix()}/{job_id}")
+            kept.append(name)
     return kept
+
+
+def _merge_ledger(src: Path, dst: Path) -> int:
+    """Append to the ledger ``dst`` the lines of ``src`` it lacks, in ``src``'s order (a ledger only grows, so a
+    run's later readings reach its kept copy and a restored run keeps the readings made after it was kept);
+    returns how many. Whole lines only: a line cut short by a crash is not carried."""
+    if not src.is_file():
+        return 0
+    have = dst.read_text().splitlines() if dst.is_file() else []
+    new = [line for line in src.read_text().splitlines(keepends=True)
+           if line.endswith("\n") and line.rstrip("\n") not in have]
+    if new:
+        text = "".join(f"{line}\n" for line in have) + "".join(new)
+        write_file_atomic(dst, lambda tmp: tmp.write_text(text))
+    return len(new)
 
 
 def _keep_run(run: Path, target: Path) -> None:
@@ -103,7 +124,8 @@ def _restored(archive: Path, rel: Path) -> Path:
 
 def restore(archive: str | Path, runs: str | Path) -> int:
     """Put the kept files of ``archive`` back under ``runs``; returns how many files were written.
-    A file already in ``runs`` is left: a run there is newer than anything kept. Results go last, so an
+    A file already in ``runs`` is left: a run there is newer than anything kept, except that its test-read
+    ledger gains the kept lines it lacks (a reading is never lost by carrying). Results go last, so an
     interrupted restore never marks a job finished whose run files are not back. A run kept in reproduce's
     layout before goes back in today's (:func:`_restored`)."""
     archive, runs = Path(archive), Path(runs)
@@ -117,5 +139,7 @@ def restore(archive: str | Path, runs: str | Path) -> int:
         dst = runs / (rel.with_name(LOG_FILE) if unzip else rel)
         if not dst.exists():
             _copy(src, dst, decompress=unzip)
+            written += 1
+        elif src.name == LEDGER_FILE and _merge_ledger(src, dst):  # readings kept that the run there lacks
             written += 1
     return written

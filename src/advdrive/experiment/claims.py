@@ -34,10 +34,12 @@ PLANNERS = ("p1", "p2", "p3")
 EARLY_EPISODES = 1000  # claim 1 also on the first 1,000 training episodes alone
 
 
-def claims(results_dir: str | Path) -> dict[str, Any]:
+def claims(results_dir: str | Path, out: str | Path | None = None) -> dict[str, Any]:
     """Test the claims on ``results_dir`` (its ``table1.json``, ``evaluations.json``, ``figure2.csv``) and
-    write ``claims.md`` and ``claims.json`` there."""
+    write ``claims.md`` and ``claims.json`` there, or in ``out`` (a folder: for a results folder one cannot
+    write, such as a read-only copy)."""
     results_dir = Path(results_dir)
+    out = results_dir if out is None else Path(out)
     table = read_table1(results_dir / "table1.json")
     check_one_run(results_dir, table)  # every input file is the one this table was made with
     evaluations = read_evaluations(results_dir / "evaluations.json")
@@ -47,19 +49,20 @@ def claims(results_dir: str | Path) -> dict[str, Any]:
              "claims": [*_claim1(curves), *_claim1_greedy(results_dir / "sample_efficiency.csv"),
                         *_claim2(evaluations)],
              "ahead_of_best_planner": ahead_of_best_planner(evaluations)}
-    write_text_atomic(results_dir / "claims.json", json.dumps(_json_safe(found), indent=2))
-    write_text_atomic(results_dir / "claims.md", markdown(found))
+    write_text_atomic(out / "claims.json", json.dumps(_json_safe(found), indent=2))
+    write_text_atomic(out / "claims.md", markdown(found))
     return found
 
 
-def against(results_dir: str | Path, other_dir: str | Path) -> dict[str, Any]:
+def against(results_dir: str | Path, other_dir: str | Path, out: str | Path | None = None) -> dict[str, Any]:
     """Each learned agent of ``results_dir`` against the same agent of ``other_dir`` (another learner: a
     decision interval, a preset) on the test episodes, collision and success: Welch over the training seeds,
     McNemar over the episode pairs beside it; refused unless both met the same episodes. Writes
-    ``against-<other folder's name>.md`` and ``.json`` in ``results_dir``."""
+    ``against-<other folder's name>.md`` and ``.json`` in ``results_dir`` (or ``out``)."""
     results_dir, other_dir = Path(results_dir), Path(other_dir)
+    out = results_dir if out is None else Path(out)
     name = f"against-{other_dir.resolve().name}"
-    _refuse_another_folder_of_the_same_name(results_dir / f"{name}.json", other_dir)
+    _refuse_another_folder_of_the_same_name(out / f"{name}.json", other_dir)
     mine, theirs = (read_evaluations(Path(d) / "evaluations.json") for d in (results_dir, other_dir))
     rows = []
     for agent in (a for a in (*OURS, "primitive") if a in mine and a in theirs):
@@ -75,8 +78,8 @@ def against(results_dir: str | Path, other_dir: str | Path) -> dict[str, Any]:
                          **_test_fields(test), "mcnemar": test.get("mcnemar")})
     found = {"results": str(results_dir), "against": str(other_dir), "alpha": ALPHA, "rows": rows,
              "changes": _changes_against_primitive(mine, theirs)}
-    write_text_atomic(results_dir / f"{name}.json", json.dumps(_json_safe(found), indent=2))
-    write_text_atomic(results_dir / f"{name}.md", against_markdown(found))
+    write_text_atomic(out / f"{name}.json", json.dumps(_json_safe(found), indent=2))
+    write_text_atomic(out / f"{name}.md", against_markdown(found))
     return found
 
 
