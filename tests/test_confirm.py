@@ -99,7 +99,11 @@ def recipe(**changes):
     (recipe(set=["adversary_lane_change_prob=0.1"]), "recipes[0].set: the adversary probability comes from "
                                                      "adversary_rates"),
     (recipe(set=["n_lanes=x"]), "recipes[0].set: "),
-    (recipe(seeds=[1]), "recipes[0].seeds: unknown key; a recipe's keys are name, preset, hp, set"),
+    (recipe(seeds=[1]), "recipes[0].seeds: unknown key; a recipe's keys are name, preset, hp, set, adversary_rates"),
+    (recipe(adversary_rates=[0.02]), "recipes[0].adversary_rates: some of the protocol's adversary_rates (0.01)"),
+    (recipe(adversary_rates=[]), "recipes[0].adversary_rates: a non-empty JSON list is expected"),
+    (changed(adversary_rates=[0.01, 0], recipes=[{**TINY["recipes"][0], "adversary_rates": [0.01]}]),
+     "adversary_rates: no recipe runs at 0"),
     (changed(recipes=[TINY["recipes"][0], TINY["recipes"][0]]), "recipes: two recipes are named 'small'"),
     (changed(claims={"3": {}}), "claims: an object with claim \"1\""),
     (changed(claims={"1": {"measures": ["training reward"]}}, test={"training": "welch"}),
@@ -155,6 +159,25 @@ def test_the_family_of_two_recipes_at_two_rates_in_order_with_stable_ids():
     assert {(t.test, t.better) for t in tests if t.claim == 1} == {("welch", -1)}
     assert {(t.outcome, t.better) for t in tests if t.claim == 2} == {("collision", -1), ("success", 1)}
     assert [t.id for t in family(protocol)] == [t.id for t in tests]  # the same ids every time
+
+
+def test_a_recipe_may_run_at_some_of_the_rates_only():
+    """The 16 ms learner that is best at one adversary rate and another that is best at the other: each recipe
+    names its rates, and the family, the cells and the plan hold those cells alone, in order."""
+    from advdrive.experiment.confirm import plan
+
+    protocol = parse_protocol(changed(
+        recipes=[{"name": "tuned", "preset": "tuned"},
+                 {"name": "i1", "preset": "single-step", "adversary_rates": [0.01]},
+                 {"name": "i1-trust", "preset": "single-step-trust", "adversary_rates": [0]}],
+        adversary_rates=[0.01, 0]))
+    assert [(r.name, rate) for r, rate in protocol.cells()] == [("tuned", 0.01), ("tuned", 0.0), ("i1", 0.01),
+                                                                ("i1-trust", 0.0)]
+    per_cell = 1 * (2 + 2 * 2)
+    assert [t.cell for t in family(protocol)][::per_cell] == ["tuned-p0.01", "tuned-p0", "i1-p0.01", "i1-trust-p0"]
+    assert "4 cell(s) (tuned-p0.01, tuned-p0, i1-p0.01, i1-trust-p0); 16 training runs" in plan(protocol)
+    assert protocol.recipes[1].to_dict()["adversary_rates"] == [0.01]
+    assert "adversary_rates" not in protocol.recipes[0].to_dict()  # a recipe at every rate: as before
 
 
 def test_a_protocol_not_committed_as_it_is_is_refused_before_any_work(tmp_path):

@@ -137,7 +137,7 @@ def confirm(protocol_path: str | Path, *, runs: str | Path | None = None, out: s
     runs = Path(runs) if runs is not None else default_runs(protocol)
     cells = {}
     if analyse_only:
-        missing = [cell_name(r.name, rate) for r in protocol.recipes for rate in protocol.adversary_rates
+        missing = [cell_name(r.name, rate) for r, rate in protocol.cells()
                    if not cell_path(out, r.name, rate).is_file()]
         if missing:
             raise ValueError(f"--analyse-only: {out} holds no {CELL_FILE} of {', '.join(missing)}; run "
@@ -145,12 +145,11 @@ def confirm(protocol_path: str | Path, *, runs: str | Path | None = None, out: s
     else:
         with folder_lock(runs, "confirmation runs folder"):
             for recipe in protocol.recipes:
-                todo = [rate for rate in protocol.adversary_rates if read_cell(out, recipe.name, rate, record) is None]
+                todo = [rate for rate in protocol.rates_of(recipe) if read_cell(out, recipe.name, rate, record) is None]
                 if todo:
                     _run_cells(protocol, record, recipe, todo, runs, out, workers, ray, address, group_size, progress)
-    for recipe in protocol.recipes:
-        for rate in protocol.adversary_rates:
-            cells[cell_name(recipe.name, rate)] = read_cell(out, recipe.name, rate, record)
+    for recipe, rate in protocol.cells():
+        cells[cell_name(recipe.name, rate)] = read_cell(out, recipe.name, rate, record)
     found = analyse(protocol, record, cells)
     for name in cells:  # which cell files the analysis read
         found["cells"][name]["sha256"] = hashlib.sha256(cell_path(out, *_split_cell(protocol, name))
@@ -161,8 +160,7 @@ def confirm(protocol_path: str | Path, *, runs: str | Path | None = None, out: s
 
 
 def _split_cell(protocol: Protocol, name: str) -> tuple[str, float]:
-    return next((r.name, rate) for r in protocol.recipes for rate in protocol.adversary_rates
-                if cell_name(r.name, rate) == name)
+    return next((r.name, rate) for r, rate in protocol.cells() if cell_name(r.name, rate) == name)
 
 
 def cell_specs(protocol: Protocol, recipe: Recipe, rates: Sequence[float]) -> list[JobSpec]:
@@ -377,9 +375,11 @@ def markdown(found: dict[str, Any]) -> str:
 def plan(protocol: Protocol) -> str:
     """The family and the work of a protocol, in words (``advdrive confirm PROTOCOL --plan``)."""
     tests = family(protocol)
-    runs = len(protocol.recipes) * len(protocol.adversary_rates) * len(protocol.agents) * len(protocol.training_seeds)
-    lines = [f"protocol {protocol.name}: {len(protocol.recipes)} recipe(s) x {len(protocol.adversary_rates)} rate(s) "
-             f"= {len(protocol.recipes) * len(protocol.adversary_rates)} cell(s); {runs} training runs of "
+    cells = protocol.cells()
+    runs = len(cells) * len(protocol.agents) * len(protocol.training_seeds)
+    lines = [f"protocol {protocol.name}: {len(protocol.recipes)} recipe(s) at {len(protocol.adversary_rates)} rate(s) "
+             f"= {len(cells)} cell(s) ({', '.join(cell_name(r.name, rate) for r, rate in cells)}); "
+             f"{runs} training runs of "
              f"{protocol.training_episodes:,} episodes, each reading {protocol.episodes:,} confirmation episodes once; "
              f"{len(tests)} tests, {protocol.correction} over all of them at alpha = {protocol.alpha:g}", ""]
     lines += [f"{t.id}  ({t.test}, {'lower' if t.better < 0 else 'higher'} is the claim)" for t in tests]

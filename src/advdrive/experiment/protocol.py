@@ -37,7 +37,7 @@ UNCOMMITTED = "a confirmatory study's protocol is committed before its first run
 REQUIRED_KEYS = ("name", "recipes", "adversary_rates", "training_seeds", "training_episodes", "split", "episodes",
                  "agents", "planners", "claims", "test", "correction", "alpha", "decision_rule")
 OPTIONAL_KEYS = ("description",)
-RECIPE_KEYS = ("name", "preset", "hp", "set")
+RECIPE_KEYS = ("name", "preset", "hp", "set", "adversary_rates")
 
 
 class ProtocolError(ValueError):
@@ -51,15 +51,21 @@ class JobsFailed(RuntimeError):
 @dataclass(frozen=True)
 class Recipe:
     """One learner: a preset (:data:`advdrive.agents.presets.PRESETS`) with ``hp`` (``KEY=VALUE`` for every
-    agent, ``AGENT:KEY=VALUE`` for one, as ``reproduce --hp``) and ``set`` (ScenarioConfig ``KEY=VALUE``) on top."""
+    agent, ``AGENT:KEY=VALUE`` for one, as ``reproduce --hp``) and ``set`` (ScenarioConfig ``KEY=VALUE``) on top;
+    ``adversary_rates``: the protocol's rates it runs at (None: all of them), e.g. a 16 ms learner that is best at
+    one rate and another that is best at the other."""
 
     name: str
     preset: str
     hp: tuple[str, ...] = ()
     set: tuple[str, ...] = ()
+    adversary_rates: tuple[float, ...] | None = None
 
     def to_dict(self) -> dict[str, Any]:
-        return {"name": self.name, "preset": self.preset, "hp": list(self.hp), "set": list(self.set)}
+        found = {"name": self.name, "preset": self.preset, "hp": list(self.hp), "set": list(self.set)}
+        if self.adversary_rates is not None:
+            found["adversary_rates"] = list(self.adversary_rates)
+        return found
 
     def scenario(self) -> ScenarioConfig:
         return ScenarioConfig.from_overrides(list(self.set), base=preset_scenario(self.preset))
@@ -93,6 +99,14 @@ class Protocol:
     @property
     def first_seed(self) -> int:
         return seed_splits.first_seed(self.split)
+
+    def rates_of(self, recipe: Recipe) -> tuple[float, ...]:
+        """The adversary rates ``recipe`` runs at, in the protocol's order."""
+        return tuple(r for r in self.adversary_rates if recipe.adversary_rates is None or r in recipe.adversary_rates)
+
+    def cells(self) -> list[tuple[Recipe, float]]:
+        """Every cell (a recipe at one rate), in order: recipe, then rate."""
+        return [(recipe, rate) for recipe in self.recipes for rate in self.rates_of(recipe)]
 
 
 @dataclass(frozen=True)
@@ -168,7 +182,7 @@ def parse_protocol(data: Any, where: str = "protocol") -> Protocol:
     training_episodes = _int(data["training_episodes"], 1, None, lambda p: bad("training_episodes", p))
     episodes = _int(data["episodes"], 1, seed_splits.CONFIRMATION.size, lambda p: bad("episodes", p))
     rates = _rates(data["adversary_rates"], lambda p: bad("adversary_rates", p))
-    recipes = _recipes(data["recipes"], agents, bad)
+    recipes = _recipes(data["recipes"], agents, rates, bad)
     training_seeds = _training_seeds(data["training_seeds"], recipes, agents, bad)
     measures, opponents, metrics = _claims(data["claims"], agents, planners, training_episodes, bad)
     test = _tests(data["test"], bool(measures), bool(opponents), bad)
@@ -224,18 +238,18 @@ def _rates(value: Any, bad) -> tuple[float, ...]:
     return tuple(float(r) for r in rates)
 
 
-def _recipes(value: Any, agents: tuple[str, ...], bad) -> tuple[Recipe, ...]:
+def _recipes(value: Any, agents: tuple[str, ...], rates: tuple[float, ...], bad) -> tuple[Recipe, ...]:
     recipes = []
     for i, entry in enumerate(_list(value, lambda p: bad("recipes", p), empty=False)):
         key = f"recipes[{i}]"
         if not isinstance(entry, dict):
-            raise bad(key, f"an object with the keys {', '.join(RECIPE_KEYS)} (hp and set optional) is expected")
+            raise bad(key, f"an object with the keys {', '.join(RECIPE_KEYS)} (the last three optional) is expected")
         for k in entry:
             if k not in RECIPE_KEYS:
                 raise bad(f"{key}.{k}", f"unknown key; a recipe's keys are {', '.join(RECIPE_KEYS)}")
         for k in ("name", "preset"):
             if k not in entry:
-                raise bad(f"{key}.{k}", "missing; a recipe has a name and a preset (hp and set optional)")
+                raise bad(f"{key}.{k}", "missing; a recipe has a name and a preset (hp, set, adversary_rates optional)")
         name = _name(entry["name"], lambda p, key=key: bad(f"{key}.name", p))
         if entry["preset"] not in PRESETS:
             raise bad(f"{key}.preset", f"{entry['preset']!r} is not one of {', '.join(PRESETS)}")
@@ -245,7 +259,14 @@ def _recipes(value: Any, agents: tuple[str, ...], bad) -> tuple[Recipe, ...]:
             if not all(isinstance(x, str) for x in items):
                 raise bad(f"{key}.{k}", f"KEY=VALUE texts are expected, got {items!r}")
             pairs[k] = tuple(items)
-        recipe = Recipe(name, entry["preset"], pairs["hp"], pairs["set"])
+        own = None
+        if "adversary_rates" in entry:
+            own = _rates(entry["adversary_rates"], lambda p, key=key: bad(f"{key}.adversary_rates", p))
+            if not own or any(r not in rates for r in own):
+                raise bad(f"{key}.adversary_rates", f"some of the protocol's adversary_rates "
+                                                    f"({', '.join(f'{r:g}' for r in rates)}) are expected, got "
+                                                    f"{entry['adversary_rates']!r}")
+        recipe = Recipe(name, entry["preset"], pairs["hp"], pairs["set"], own)
         try:
             if any(p.partition("=")[0] == "adversary_lane_change_prob" for p in recipe.set):
                 raise ValueError("the adversary probability comes from adversary_rates, not set")
@@ -270,6 +291,9 @@ def _recipes(value: Any, agents: tuple[str, ...], bad) -> tuple[Recipe, ...]:
     names = [r.name for r in recipes]
     if len(set(names)) != len(names):
         raise bad("recipes", f"two recipes are named {next(n for n in names if names.count(n) > 1)!r}")
+    idle = [r for r in rates if all(x.adversary_rates is not None and r not in x.adversary_rates for x in recipes)]
+    if idle:
+        raise bad("adversary_rates", f"no recipe runs at {idle[0]:g}")
     return tuple(recipes)
 
 
@@ -366,19 +390,18 @@ def family(protocol: Protocol) -> list[Test]:
     primitive on each measure (lower is the claim); claim 2: each agent with options against each opponent on
     each metric (fewer collisions, more successes)."""
     tests = []
-    for recipe in protocol.recipes:
-        for rate in protocol.adversary_rates:
-            prefix = f"{recipe.name}/p{rate_text(rate)}"
-            for ours in protocol.ours:
-                for measure in protocol.measures:
-                    first = FIRST_EPISODES.fullmatch(measure)
-                    tests.append(Test(f"{prefix}/claim1/{ours}-vs-primitive/{_slug(measure)}", recipe.name, rate, 1,
-                                      ours, "primitive", measure, -1, protocol.test["training"],
-                                      upto=int(first[1].replace(",", "")) if first else None))
-            for ours in protocol.ours:
-                for other in protocol.opponents:
-                    for metric in protocol.metrics:
-                        tests.append(Test(f"{prefix}/claim2/{ours}-vs-{other}/{metric}", recipe.name, rate, 2, ours,
-                                          other, f"confirmation {metric} %", METRICS[metric],
-                                          protocol.test["held_out"], outcome=metric))
+    for recipe, rate in protocol.cells():
+        prefix = f"{recipe.name}/p{rate_text(rate)}"
+        for ours in protocol.ours:
+            for measure in protocol.measures:
+                first = FIRST_EPISODES.fullmatch(measure)
+                tests.append(Test(f"{prefix}/claim1/{ours}-vs-primitive/{_slug(measure)}", recipe.name, rate, 1,
+                                  ours, "primitive", measure, -1, protocol.test["training"],
+                                  upto=int(first[1].replace(",", "")) if first else None))
+        for ours in protocol.ours:
+            for other in protocol.opponents:
+                for metric in protocol.metrics:
+                    tests.append(Test(f"{prefix}/claim2/{ours}-vs-{other}/{metric}", recipe.name, rate, 2, ours,
+                                      other, f"confirmation {metric} %", METRICS[metric],
+                                      protocol.test["held_out"], outcome=metric))
     return tests
