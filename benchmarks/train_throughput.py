@@ -156,7 +156,8 @@ def decision_latency_us(agent: str, n: int = 300) -> tuple[float, float]:
     with torch.no_grad():  # make the planner the greedy choice: its latency is the worst case
         net[-1].bias[-1] = 100.0 if cfg.planners else 0.0
     policy = GreedyAgent(net, cfg)
-    env = gym.make_vec(advdrive.ENV_ID, num_envs=1, vectorization_mode="vector_entry_point")
+    # the agent acts through its own wrappers (its options turn action 4 into the planner's suggestion)
+    env = policy.wrap_env(gym.make_vec(advdrive.ENV_ID, num_envs=1, vectorization_mode="vector_entry_point"))
     obs, infos = env.reset(seed=0)
     times = []
     for _ in range(n):
