@@ -277,6 +277,22 @@ def test_the_analysis_alone_from_the_cells_files_gives_the_same_output(study, tm
         assert (alone / name).read_bytes() == (out / name).read_bytes()
 
 
+def test_claims_of_a_protocol_file_is_its_family_from_the_cells_files(study, tmp_path, capsys):
+    """``advdrive claims PROTOCOL`` reads the protocol and tests its pre-registered family from the committed
+    cell files alone, as ``confirm --analyse-only`` does, the same bytes."""
+    path, out, _, _ = study
+    alone = tmp_path / "claims-out"
+    shutil.copytree(out, alone)
+    for name in ("confirmation.json", "confirmation.md"):
+        (alone / name).unlink()
+    capsys.readouterr()
+    assert main(["claims", str(path), "--out", str(alone)]) == 0
+    assert "# Confirmatory study `tiny`" in capsys.readouterr().out
+    for name in ("confirmation.json", "confirmation.md"):
+        assert (alone / name).read_bytes() == (out / name).read_bytes()
+    assert main(["claims", str(path), "--against", str(out)]) == 2  # a protocol's claims are its family
+
+
 def test_a_cell_lost_after_its_reading_is_never_read_again(study, tmp_path, capsys):
     """The cell's file and one run's result gone (a reading interrupted before its result was kept): the rerun
     retrains nothing, and the reading is refused, since the run's ledger holds it already."""

@@ -174,6 +174,8 @@ def _reproduce_pretrained(args: argparse.Namespace) -> int:
 def cmd_claims(args: argparse.Namespace) -> int:
     from advdrive.experiment.claims import against, against_markdown, claims, markdown
 
+    if Path(args.results).is_file():  # a protocol: its pre-registered family, from the study's cell files
+        return _claims_of_protocol(args)
     out = args.out or args.results
     try:  # before the tests: a results folder that cannot be written is named, with the way out
         check_writable(out, directory=True, option="--out" if args.out else "RESULTS_DIR")
@@ -187,6 +189,21 @@ def cmd_claims(args: argparse.Namespace) -> int:
     found = claims(args.results, out)
     print(markdown(found))
     print(f"wrote {out}/claims.md and claims.json")
+    return 0
+
+
+def _claims_of_protocol(args: argparse.Namespace) -> int:
+    """``advdrive claims PROTOCOL``: the confirmatory study's analysis again, from its committed cell files alone
+    (``advdrive confirm PROTOCOL --analyse-only``; ``--out``: the study's folder, default results/confirm/<name>)."""
+    from advdrive.experiment.confirm import confirm, default_out, load_protocol, markdown
+
+    if args.against:
+        raise ValueError(f"--against compares two reproduce folders; {args.results} is a file (a confirmatory "
+                         "protocol), whose claims are its family of tests")
+    out = Path(args.out) if args.out else default_out(load_protocol(args.results))
+    found = confirm(args.results, out=out, analyse_only=True, progress=False)
+    print(markdown(found))
+    print(f"wrote {out}/confirmation.md and confirmation.json")
     return 0
 
 
@@ -260,7 +277,9 @@ def build_parser() -> argparse.ArgumentParser:
 
     cl = sub.add_parser("claims", help="test the paper's claims on a reproduce output folder: each claim, the "
                         "comparison, the test, its p-value, the verdict (claims.md, claims.json)")
-    cl.add_argument("results", metavar="RESULTS_DIR", help="where reproduce wrote table1.json (e.g. results/full)")
+    cl.add_argument("results", metavar="RESULTS_DIR", help="where reproduce wrote table1.json (e.g. results/full); "
+                    "or a confirmatory protocol file (protocols/NAME.json): its family of tests, from the study's "
+                    "cell files (as advdrive confirm PROTOCOL --analyse-only)")
     cl.add_argument("--against", metavar="OTHER_DIR", help="instead: each agent against the same agent of another "
                     "reproduce output on the same test episodes (another decision interval or preset)")
     cl.add_argument("--out", metavar="DIR", help="write claims.md and .json (or against-*) here, not in RESULTS_DIR "
