@@ -86,6 +86,15 @@ def test_the_existing_presets_are_unchanged():
         assert learner_settings("tuned", ["n_step=5"], agent=agent) == {**preset("tuned"), "n_step": 5}
 
 
+def test_tuned_relspeed_is_the_thirteenth_rounds_channel_arm():
+    """The learner the relative-speed rounds trained as ``--preset tuned --set grid_relative_speed_channel=true``."""
+    for agent in AGENTS:
+        named = learner_settings("tuned-relspeed", (), [], agent=agent)
+        assert named == learner_settings("tuned", (), ["grid_relative_speed_channel=true"], agent=agent)
+        assert named["scenario"].grid_relative_speed_channel and named["scenario"].grid_motion_channel
+    assert not learner_settings("tuned", (), [], agent="primitive")["scenario"].grid_relative_speed_channel
+
+
 def test_every_preset_has_a_description_and_only_known_fields():
     for name, entry in PRESETS.items():
         assert entry["description"] and "\n" not in entry["description"], name
@@ -107,7 +116,7 @@ def test_hp_goes_on_top_of_the_preset_and_its_agent_part():
 
 
 def test_bad_input_is_refused_with_a_clear_error():
-    with pytest.raises(ValueError, match="unknown preset 'fast'; choose from paper, tuned, single-step, single-step-t"):
+    with pytest.raises(ValueError, match="unknown preset 'fast'; choose from paper, tuned, tuned-relspeed, single-step, single-step-t"):
         learner_settings("fast", agent="primitive")
     with pytest.raises(ValueError, match="unknown agent 'ours-p2'"):
         learner_settings("paper", agent="ours-p2")

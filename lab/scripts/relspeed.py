@@ -93,12 +93,13 @@ def main(argv: list[str] | None = None) -> int:
              and shown("channel vs p3", a, "success", +1, "p_holm") for a in AGENTS}
     worse = [a for a in AGENTS if shown("channel vs none", a, "collision", +1)]
     take = sum(helps.values()) >= 2 and not worse
+    seeds_, df = min(min(r["n"]) if r["n"][1] > 1 else r["n"][0] for r in rows), int(min(r["df"] for r in rows))
     lines = ["# Thirteenth round (H28): the relative-speed grid channel, tuned preset (128 ms), adversary rate 0.01",
-             "", f"3 training seeds per agent and arm, 1,000 validation episodes each (env seeds {seeds0[0]:,}-"
-             f"{seeds0[-1]:,}, the same for every model and P3). Differences in percentage points [95% interval] "
-             "and two-sided "
+             "", f"{seeds_} training seeds per agent and arm, {len(seeds0):,} validation episodes each (env seeds "
+             f"{seeds0[0]:,}-{seeds0[-1]:,}, the same for every model and P3). Differences in percentage points "
+             "[95% interval] and two-sided "
              "p-values from the two-way bootstrap over training seeds and episodes (advdrive.evaluate.crossed; "
-             "t with 2 df); Holm over the channel arm's six tests against P3. Made by lab/scripts/relspeed.py.", "",
+             f"t with {df} df); Holm over the channel arm's six tests against P3. Made by lab/scripts/relspeed.py.", "",
              "| comparison | agent | measure | difference [95% interval] | p-value | Holm p-value |",
              "|---|---|---|---|---:|---:|"]
     for r in rows:

@@ -34,6 +34,11 @@ PRESETS: dict[str, dict[str, Any]] = {
               "decision_interval": 8, "n_step": 3, "snapshot_every": 500, "buffer_size": 500_000,
               "scenario": {"grid_motion_channel": True}},
 }
+PRESETS["tuned-relspeed"] = {
+    "description": "tuned, and a grid channel of each vehicle's speed relative to the ego's (a deviation from the "
+                   "paper: what P3 judges a gap by; the thirteenth round's choice on validation episodes)",
+    **{k: v for k, v in PRESETS["tuned"].items() if k not in _PARTS},
+    "scenario": {**PRESETS["tuned"]["scenario"], "grid_relative_speed_channel": True}}
 PRESETS["single-step"] = {
     "description": "tuned at one decision per simulator step (16 ms), its horizon, update rate and exploration "
                    "kept in simulated time, advantage learning (the 16 ms headline's learner)",
