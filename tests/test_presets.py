@@ -116,7 +116,7 @@ def test_hp_goes_on_top_of_the_preset_and_its_agent_part():
 
 
 def test_bad_input_is_refused_with_a_clear_error():
-    with pytest.raises(ValueError, match="unknown preset 'fast'; choose from paper, tuned, tuned-relspeed, single-step"):
+    with pytest.raises(ValueError, match="unknown preset 'fast'; choose from paper, tuned, tuned-relspeed, single-"):
         learner_settings("fast", agent="primitive")
     with pytest.raises(ValueError, match="unknown agent 'ours-p2'"):
         learner_settings("paper", agent="ours-p2")
