@@ -24,7 +24,7 @@ PRETRAINED = "src/advdrive/data/pretrained/"
 # in case a tool writes one.
 CHECKPOINT_SUFFIXES = (".safetensors", ".pt", ".pth", ".ckpt", ".npz", ".npy", ".pkl")
 # Issue 35: "the tracked tree outside data/pretrained/ under a stated total", 40 MB. Measured when results/carried/
-# left and the large evaluations.json were gzipped (read as evaluations.json.gz by every reader): 30.6 MB.
+# left and the large evaluations.json were gzipped (read as evaluations.json.gz by every reader): 31.6 MB.
 MAX_TOTAL = 40 * MB
 
 
