@@ -93,7 +93,7 @@ def main(argv: list[str] | None = None) -> int:
              and shown("channel vs p3", a, "success", +1, "p_holm") for a in AGENTS}
     worse = [a for a in AGENTS if shown("channel vs none", a, "collision", +1)]
     take = sum(helps.values()) >= 2 and not worse
-    seeds_, df = min(min(r["n"]) if r["n"][1] > 1 else r["n"][0] for r in rows), int(min(r["df"] for r in rows))
+    seeds_, df = min(r["n"][0] for r in rows), int(min(r["df"] for r in rows))  # n: (agent's seeds, other's)
     lines = ["# Thirteenth round (H28): the relative-speed grid channel, tuned preset (128 ms), adversary rate 0.01",
              "", f"{seeds_} training seeds per agent and arm, {len(seeds0):,} validation episodes each (env seeds "
              f"{seeds0[0]:,}-{seeds0[-1]:,}, the same for every model and P3). Differences in percentage points "

@@ -136,8 +136,8 @@ def _runs_of(policies: Sequence[Policy]) -> list:
     found: dict = {}
     for policy in policies:
         for run_dir in getattr(policy, "run_dirs", ()):
-            key = None if run_dir is None else Path(run_dir).resolve()
-            found.setdefault(key if key is not None else object(), run_dir)
+            # a model with no run folder stays, each one: claim_read_once refuses it by name
+            found.setdefault(object() if run_dir is None else Path(run_dir).resolve(), run_dir)
     return list(found.values())
 
 

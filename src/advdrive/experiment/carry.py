@@ -91,8 +91,9 @@ def _merge_ledger(src: Path, dst: Path) -> int:
     if not src.is_file():
         return 0
     have = dst.read_text().splitlines() if dst.is_file() else []
+    known = set(have)
     new = [line for line in src.read_text().splitlines(keepends=True)
-           if line.endswith("\n") and line.rstrip("\n") not in have]
+           if line.endswith("\n") and line.rstrip("\n") not in known]
     if new:
         text = "".join(f"{line}\n" for line in have) + "".join(new)
         write_file_atomic(dst, lambda tmp: tmp.write_text(text))

@@ -262,7 +262,7 @@ def _recipes(value: Any, agents: tuple[str, ...], rates: tuple[float, ...], bad)
         own = None
         if "adversary_rates" in entry:
             own = _rates(entry["adversary_rates"], lambda p, key=key: bad(f"{key}.adversary_rates", p))
-            if not own or any(r not in rates for r in own):
+            if any(r not in rates for r in own):
                 raise bad(f"{key}.adversary_rates", f"some of the protocol's adversary_rates "
                                                     f"({', '.join(f'{r:g}' for r in rates)}) are expected, got "
                                                     f"{entry['adversary_rates']!r}")
