@@ -230,8 +230,8 @@ def test_each_run_reads_its_confirmation_episodes_once_and_the_cell_keeps_the_ou
             assert len(r["outcomes"]) == 20 and set(r["outcomes"]) <= set("csxt")
             assert len(r["training_collision"]) == 1 and len(r["confirmation_reads"]) == 1
     assert len(cell["planners"]["p3"]["outcomes"]) == 20
-    assert sorted(p.name for p in out.rglob("*")) == ["cell.json", "confirmation.json", "confirmation.md",
-                                                      "small-p0.01"]  # no checkpoint: only what is committed
+    committed = ["cell.json", "confirmation.json", "confirmation.md", "figure2.png", "small-p0.01"]
+    assert sorted(p.name for p in out.rglob("*")) == committed  # no checkpoint: only what is committed
     assert sum(p.stat().st_size for p in out.rglob("*") if p.is_file()) < 100_000
 
 
@@ -251,6 +251,32 @@ def test_the_analysis_holds_every_test_of_the_family_with_holm_and_the_verdicts(
     assert md[2].startswith(f"Protocol `protocols/tiny.json`, sha256 `{found['protocol']['sha256']}`")
     assert md[4].startswith("| recipe | rate | claim | comparison | metric | ours [95%] | other [95%] | difference")
     assert len([line for line in md if line.startswith("| small |")]) == 6
+
+
+def test_table_1_of_each_cell_counts_the_outcomes_beside_the_paper_s_figures(study):
+    """Each method's rate is its share of the cell's outcome letters (over seeds and episodes); the paper's
+    Table 1 figure stands beside it at the paper's adversary rate; the curves' figure is a PNG."""
+    _, out, _, _ = study
+    found = json.loads((out / "confirmation.json").read_text())
+    cell = json.loads((out / "small-p0.01" / "cell.json").read_text())
+    rows = {r["method"]: r for r in found["table1"]}
+    assert list(rows) == ["primitive", "ours-p1", "p3"]
+    for agent in ("primitive", "ours-p1"):
+        letters = "".join(run["outcomes"] for run in cell["agents"][agent]["runs"])
+        assert rows[agent]["collision"]["mean"] == pytest.approx(100 * letters.count("c") / len(letters))
+        assert rows[agent]["success"]["mean"] == pytest.approx(100 * letters.count("s") / len(letters))
+        assert rows[agent]["collision"]["seeds"] == 2 and rows[agent]["collision"]["episodes"] == 20
+    planner = cell["planners"]["p3"]["outcomes"]
+    assert rows["p3"]["success"]["mean"] == pytest.approx(100 * planner.count("s") / 20)
+    assert rows["p3"]["paper"] == {"collision": 9.9, "success": 71.7}
+    assert rows["ours-p1"]["paper"] == {"collision": 2.1, "success": 85.0}
+    assert all(r["decision_ms"] == 16 and r["cell"] == "small-p0.01" for r in rows.values())
+    for r in rows.values():
+        for side in (r["collision"], r["success"]):
+            assert 0.0 <= side["low"] <= side["mean"] <= side["high"] <= 100.0
+    md = (out / "confirmation.md").read_text()
+    assert "| small-p0.01 | 0.01 | 16 ms | ours-p1 | " in md and "| 2.1 | " in md and "[figure2.png](figure2.png)" in md
+    assert (out / "figure2.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
 
 
 def test_a_rerun_trains_and_reads_nothing_and_gives_the_same_confirmation(study):

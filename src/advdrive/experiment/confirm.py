@@ -35,7 +35,7 @@ from typing import Any
 import numpy as np
 
 from advdrive.agents import parse_hp
-from advdrive.core.files import write_text_atomic
+from advdrive.core.files import save_figure_atomic, write_text_atomic
 from advdrive.core.ledger import reads
 from advdrive.core.locks import folder_lock
 from advdrive.evaluate import crossed, stats
@@ -62,7 +62,7 @@ from advdrive.experiment.protocol import (  # noqa: F401 (also the names callers
 )
 from advdrive.experiment.reproduce import reproduce_specs
 from advdrive.experiment.runner import read_result, run_path, run_sweep
-from advdrive.experiment.tables import Budget
+from advdrive.experiment.tables import PAPER_TABLE1, Budget
 
 
 # ---- the protocol as committed ------------------------------------------------------------------------
@@ -156,7 +156,11 @@ def confirm(protocol_path: str | Path, *, runs: str | Path | None = None, out: s
                                                         .read_bytes()).hexdigest()
     write_text_atomic(out / "confirmation.json", json.dumps(_json_safe(found), indent=2) + "\n")
     write_text_atomic(out / "confirmation.md", markdown(found))
+    figure2(cells, out / FIGURE2)
     return found
+
+
+FIGURE2 = "figure2.png"  # the training curves of every cell, beside confirmation.md
 
 
 def _split_cell(protocol: Protocol, name: str) -> tuple[str, float]:
@@ -321,7 +325,28 @@ def analyse(protocol: Protocol, record: dict[str, str], cells: dict[str, dict[st
             "training_seeds": list(protocol.training_seeds), "training_episodes": protocol.training_episodes,
             "family": len(rows), "correction": protocol.correction, "alpha": protocol.alpha,
             "decision_rule": protocol.decision_rule, "machine_rule": MACHINE_RULE, "verdicts": counts,
-            "tests": rows, "cells": cells_made}
+            "tests": rows, "table1": table1(cells), "cells": cells_made}
+
+
+def decision_ms(cell: dict[str, Any]) -> int:
+    """The cell's time between decisions, in ms (16 ms a simulator step); its agents share it."""
+    learner = next(iter(cell["agents"].values()))["learner"] or {}
+    return 16 * int(learner.get("decision_interval", 1))
+
+
+def table1(cells: dict[str, dict[str, Any]]) -> list[dict[str, Any]]:
+    """The paper's Table 1 for each cell: every method's collision and success % on the confirmation episodes
+    with its two-way 95% interval (:func:`_side`), and beside it the paper's figure where the cell is at the paper's
+    adversary rate (0.01; the paper reports no other). Descriptive: the tests are the family's."""
+    rows = []
+    for name, cell in cells.items():
+        paper_rate = cell["adversary_rate"] == 0.01
+        for method in [*cell["agents"], *cell["planners"]]:
+            paper = PAPER_TABLE1.get(method) if paper_rate else None
+            rows.append({"cell": name, "adversary_rate": cell["adversary_rate"], "decision_ms": decision_ms(cell),
+                         "method": method, **{o: _side(_matrix(cell, method, o)) for o in ("collision", "success")},
+                         "paper": None if paper is None else {"collision": paper[0], "success": paper[1]}})
+    return rows
 
 
 # ---- the report -------------------------------------------------------------------------------------
@@ -365,11 +390,58 @@ def markdown(found: dict[str, Any]) -> str:
               "two-way (pigeonhole) bootstrap over training seeds and shared episodes (docs/evaluation.md).", "",
               f"**Decision rule** (the protocol's): {found['decision_rule']}", "",
               f"**Machine rule**: {found['machine_rule']}.", "",
+              *table1_markdown(found["table1"]),
               "Cells (each read once, its outcome matrices in its file):", ""]
     for cell in found["cells"].values():
         read = ", ".join(cell["read"]) or "not recorded"
         lines.append(f"- `{cell['file']}` (sha256 `{cell.get('sha256', '?')[:16]}`): read {read}")
     return "\n".join(lines) + "\n"
+
+
+def table1_markdown(rows: list[dict[str, Any]]) -> list[str]:
+    """The paper's Table 1 for each cell, beside the paper's own figures (where it has them), as markdown lines."""
+    if not rows:
+        return []
+    lines = ["## Table 1, each cell beside the paper's", "",
+             "Every method on the same confirmation episodes: the rate in % [95% interval over training seeds and "
+             "episodes; a planner's over episodes]. The paper's Table 1 is at adversary rate 0.01 and 16 ms; it "
+             "gives no interval, and no figure at rate 0. Descriptive: the verdicts are the family's above.", "",
+             "| cell | adversary rate | decision | method | collision % | paper | success % | paper |",
+             "|---|---:|---:|---|---|---:|---|---:|"]
+    for r in rows:
+        paper = r["paper"] or {}
+        lines.append(f"| {r['cell']} | {rate_text(r['adversary_rate'])} | {r['decision_ms']} ms | {r['method']} | "
+                     f"{_interval(r['collision'])} | {paper.get('collision', '—')} | {_interval(r['success'])} | "
+                     f"{paper.get('success', '—')} |")
+    return [*lines, "", "Every cell's training curves, the paper's Figure 2 (left): [figure2.png](figure2.png).", ""]
+
+
+def figure2(cells: dict[str, dict[str, Any]], path: Path) -> None:
+    """The paper's Figure 2 (left) for each cell: each agent's training collision % per block of 50 episodes (the
+    paper's measure), the mean over training seeds with its 95% t band; a panel per cell."""
+    from advdrive.experiment.report import _colours, _pyplot
+
+    plt = _pyplot()
+    fig, axes = plt.subplots(1, len(cells), figsize=(4.2 * len(cells), 3.8), squeeze=False, sharey=True,
+                             layout="constrained")
+    for ax, (name, cell) in zip(axes[0], cells.items(), strict=True):
+        colours = _colours(list(cell["agents"]))
+        block = cell["curve_block"]
+        for agent, entry in cell["agents"].items():
+            curves = 100.0 * np.array([run["training_collision"] for run in entry["runs"]], dtype=float)
+            x = block * np.arange(1, curves.shape[1] + 1)
+            bands = np.clip([stats.mean_interval(column) for column in curves.T], 0.0, 100.0)
+            ax.plot(x, curves.mean(axis=0), ".-" if len(x) < 20 else "-", color=colours[agent], lw=1.2, label=agent)
+            ax.fill_between(x, bands[:, 0], bands[:, 1], color=colours[agent], alpha=0.2, lw=0)
+        ax.set(title=f"{name}: rate {rate_text(cell['adversary_rate'])}, {decision_ms(cell)} ms",
+               xlabel="training episodes")
+        ax.set_ylim(bottom=0.0)
+        ax.grid(alpha=0.3)
+        ax.legend(fontsize=8)
+    axes[0][0].set_ylabel(f"collision % per block of {block} training episodes")
+    fig.suptitle("Training collisions (the paper's Figure 2, left): mean over training seeds, 95% t band",
+                 fontsize=10, wrap=True)
+    save_figure_atomic(fig, path)
 
 
 def plan(protocol: Protocol) -> str:
