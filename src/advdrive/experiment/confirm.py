@@ -33,6 +33,7 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
+from scipy import stats as st
 
 from advdrive.agents import parse_hp
 from advdrive.core.files import save_figure_atomic, write_text_atomic
@@ -274,10 +275,17 @@ def _training(cell: dict[str, Any], method: str, upto: int | None) -> list[float
 
 
 def _side(matrix: np.ndarray) -> dict[str, Any]:
-    """One method's rate in % with its crossed-bootstrap 95% interval (seeds and episodes; a planner's: episodes)."""
+    """One method's rate in % with its crossed-bootstrap 95% interval (seeds and episodes; a planner's: episodes).
+    Where every outcome is alike (no collision at all, say) no resample varies and the bootstrap's interval has no
+    width; the interval is then the exact (Clopper-Pearson) one of that many outcomes, as if each were independent:
+    0 collisions in 10 x 1,000 episodes gives [0, 0.037]."""
     planner = matrix.ndim == 1
     rate = crossed.compare(matrix, np.zeros(matrix.shape[-1]))  # against a constant 0: the rate's own interval
-    return {"mean": rate["difference"], "low": max(rate["low"], 0.0), "high": min(rate["high"], 100.0),
+    low, high = max(rate["low"], 0.0), min(rate["high"], 100.0)
+    if np.all(matrix == matrix.flat[0]):
+        exact = st.binomtest(int(matrix.sum()), int(matrix.size)).proportion_ci(stats.CONFIDENCE, method="exact")
+        low, high = 100.0 * exact.low, 100.0 * exact.high
+    return {"mean": rate["difference"], "low": low, "high": high,
             "seeds": 1 if planner else int(matrix.shape[0]), "episodes": int(matrix.shape[-1])}
 
 
@@ -350,11 +358,18 @@ def table1(cells: dict[str, dict[str, Any]]) -> list[dict[str, Any]]:
 
 
 # ---- the report -------------------------------------------------------------------------------------
+def _pct(x: float) -> str:
+    """A rate in %, to 0.1, or finer where 0.1 would round a bound within 0.1 of 0 or 100 onto it."""
+    if 0.0 < x < 0.1:
+        return f"{x:.2g}"
+    return f"{x:.3f}" if 99.9 < x < 100.0 else f"{x:.1f}"
+
+
 def _interval(d: dict[str, Any]) -> str:
     low, high = d.get("low"), d.get("high")
     if low is None or high is None or not (np.isfinite(low) and np.isfinite(high)):
         return f"{d['mean']:.1f}"
-    return f"{d['mean']:.1f} [{low:.1f}, {high:.1f}]"
+    return f"{d['mean']:.1f} [{_pct(low)}, {_pct(high)}]"
 
 
 def _p(p: float | None) -> str:
