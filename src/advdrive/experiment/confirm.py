@@ -405,12 +405,11 @@ def markdown(found: dict[str, Any]) -> str:
               "two-way (pigeonhole) bootstrap over training seeds and shared episodes (docs/evaluation.md).", "",
               f"**Decision rule** (the protocol's): {found['decision_rule']}", "",
               f"**Machine rule**: {found['machine_rule']}.", "",
-              *table1_markdown(found["table1"]),
               "Cells (each read once, its outcome matrices in its file):", ""]
     for cell in found["cells"].values():
         read = ", ".join(cell["read"]) or "not recorded"
         lines.append(f"- `{cell['file']}` (sha256 `{cell.get('sha256', '?')[:16]}`): read {read}")
-    return "\n".join(lines) + "\n"
+    return "\n".join([*lines, "", *table1_markdown(found["table1"])]).rstrip("\n") + "\n"
 
 
 def table1_markdown(rows: list[dict[str, Any]]) -> list[str]:
