@@ -1,8 +1,9 @@
 """The README's verdict block, the links of README.md and docs/*.md, LICENSE and CITATION.cff.
 
 The verdict block is delimited by ``<!-- verdict -->`` ... ``<!-- /verdict -->``. Every number in its table must
-be printed verbatim by its column's source: the paper's Table 1 (below) for the "paper (...)" column, our headline
-results (``results/headline/interval8-p0.01/claims.md`` or ``table1.md``) for the others.
+be printed verbatim by its column's source: the paper's Table 1 (below) for the "paper (...)" column, the family
+table of the confirmatory study (``results/confirm/issue36/confirmation.md``, up to its Table 1 section, which
+prints the paper's figures beside ours) for the others.
 """
 
 import re
@@ -13,8 +14,7 @@ import yaml
 
 ROOT = Path(__file__).resolve().parents[1]
 README = ROOT / "README.md"
-HEADLINE = ROOT / "results" / "headline" / "interval8-p0.01"
-OUR_SOURCES = (HEADLINE / "claims.md", HEADLINE / "table1.md")
+CONFIRMATION = ROOT / "results" / "confirm" / "issue36" / "confirmation.md"
 PAPER_TITLE = "Single-step Options for Adversary Driving"
 
 # Sakib, Yao, Zhang, Jui (2019), Section 3 "Experiment", Table 1 (\label{table:testing}, discussed in 3.3
@@ -47,12 +47,17 @@ def numbers(text: str) -> list[str]:
     return NUMBER.findall(LABEL.sub(" ", text))
 
 
+def our_text() -> str:
+    """The study's family table: its Table 1 section also prints the paper's figures, which are not ours."""
+    return CONFIRMATION.read_text().split("\n## Table 1")[0]
+
+
 def unsourced(block: str, ours: str) -> list[str]:
     """The figures of the table in ``block`` that their column's source does not print verbatim.
 
     A column whose header starts with "paper (" takes its numbers from ``PAPER_TABLE1``; every other column from
-    ``ours``, the text of our result files, where each interval "x [lo, hi]" must appear whole. table1.md prints
-    the paper's figures in parentheses beside ours: those do not count as ours.
+    ``ours``, the text of our result files, where each interval "x [lo, hi]" must appear whole. A figure in
+    parentheses in ``ours`` (a paper's figure printed beside ours) does not count as ours.
     """
     ours = re.sub(r"\(\s*[-+]?\d+(?:\.\d+)?\s*\)", " ", ours)
     rows = [[c.strip() for c in line.strip().strip("|").split("|")] for line in block.splitlines()
@@ -83,25 +88,25 @@ def test_every_number_of_the_verdict_block_is_in_its_sources():
     block = verdict_block(README.read_text())
     found = numbers(block)
     assert len(found) >= 30, f"the verdict block holds only {len(found)} numbers: is it the table?"
-    missing = unsourced(block, "\n".join(p.read_text() for p in OUR_SOURCES))
-    assert not missing, f"numbers in README's verdict block that {[str(p.relative_to(ROOT)) for p in OUR_SOURCES]} " \
+    missing = unsourced(block, our_text())
+    assert not missing, f"numbers in README's verdict block that {CONFIRMATION.relative_to(ROOT)} " \
                         f"(our columns) or the paper's Table 1 (its column) do not print: {missing}"
 
 
-GOOD_ROW = "| claim 1 | 2.1 vs P1 14.2 | 8.0 [5.7, 10.4] vs P1 19.1 | p = 0.0023 |"
+GOOD_ROW = "| claim 2 | 2.1 vs P3 9.9 | 7.9 [5.8, 9.9] vs P3 11.4 [9.4, 13.4] | adjusted p = 0.69 |"
 
 
 @pytest.mark.parametrize("row", [
-    GOOD_ROW.replace("8.0 [5.7, 10.4]", "8.1 [5.7, 10.4]"),  # a wrong mean
-    GOOD_ROW.replace("10.4]", "10.5]"),  # a wrong bound (10.5 is printed elsewhere, the interval is not)
-    GOOD_ROW.replace("0.0023", "0.0024"),  # a wrong p-value
+    GOOD_ROW.replace("7.9 [5.8, 9.9]", "8.0 [5.8, 9.9]"),  # a wrong mean
+    GOOD_ROW.replace("13.4]", "13.7]"),  # a wrong bound (13.7 is printed elsewhere, the interval is not)
+    GOOD_ROW.replace("0.69", "0.68"),  # a wrong p-value
     GOOD_ROW.replace("2.1 vs", "2.2 vs"),  # a figure the paper does not print
-    GOOD_ROW.replace("2.1 vs", "8.0 vs"),  # ours in the paper's column
-    GOOD_ROW.replace("19.1", "14.2"),  # the paper's in our column
+    GOOD_ROW.replace("2.1 vs", "7.9 vs"),  # ours in the paper's column
+    GOOD_ROW.replace("P3 11.4 [9.4, 13.4]", "P3 71.7"),  # the paper's (success) figure in our column
 ])
 def test_the_number_check_catches_a_wrong_figure(row):
-    header = "| paper's claim | paper (Table 1) | ours (claims.md) | test, p-value |\n|---|---|---|---|\n"
-    ours = "\n".join(p.read_text() for p in OUR_SOURCES)
+    header = "| paper's claim | paper (Table 1) | ours (confirmation.md) | Holm-adjusted p-value |\n|---|---|---|---|\n"
+    ours = our_text()
     assert not unsourced(header + GOOD_ROW, ours)
     assert unsourced(header + row, ours), f"{row!r} passed the check"
 
