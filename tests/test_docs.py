@@ -152,3 +152,14 @@ def test_citation_cff_parses_and_names_the_paper():
     for folder in (ROOT / "shared" / "paper", ROOT.parent / "shared" / "paper"):  # the paper's source, if here
         for tex in folder.glob("*.tex"):
             assert f"\\title{{{PAPER_TITLE}}}" in tex.read_text()
+
+
+def test_the_results_page_is_short_and_copies_its_confirmatory_intervals_from_the_study():
+    page = (ROOT / "docs" / "results.md").read_text()
+    assert len(page.splitlines()) < 200, "docs/results.md is the short page: under 200 lines"
+    confirmatory = page.split("## What the exploration found")[0]
+    study = CONFIRMATION.read_text()
+    copied = INTERVAL.findall(confirmatory)
+    assert len(copied) >= 40, f"only {len(copied)} intervals before the exploratory section: is the table there?"
+    missing = [iv for iv in copied if iv not in study]
+    assert not missing, f"intervals on docs/results.md that {CONFIRMATION.relative_to(ROOT)} does not print: {missing}"
