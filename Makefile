@@ -31,6 +31,9 @@ constraints: $(STAMP)
 # `make run` writes only to outputs/ (ignored: git status stays clean): Table 1 from the shipped models and the
 # planners on the models' published test episodes (minutes), then the quick training run that draws Figure 2.
 run: $(STAMP)
+	@echo "The answer: the confirmatory study's verdicts, rebuilt from its committed cells (results/confirm/issue36):"
+	rm -rf outputs/confirm/issue36 && mkdir -p outputs/confirm && cp -R results/confirm/issue36 outputs/confirm/
+	$(BIN)/advdrive claims protocols/issue36.json --out outputs/confirm/issue36
 	$(BIN)/advdrive reproduce --pretrained
 	$(BIN)/advdrive reproduce
 	@echo "The paper's full protocol (10,000 training episodes per agent and seed, 1,000 test episodes; hours):"

@@ -7,6 +7,7 @@ import hashlib
 import json
 import shutil
 import subprocess
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -375,3 +376,26 @@ def test_a_cell_file_lost_after_its_jobs_finished_is_written_again_from_their_re
     assert all(len(reads(copy_runs / "small" / "runs" / run)) == 1 for run in RUNS)
     for name in ("small-p0.01/cell.json", "confirmation.json"):
         assert (copy_out / name).read_bytes() == (out / name).read_bytes()
+
+
+def test_the_committed_study_rebuilds_from_its_cells_alone(tmp_path):
+    """The answer on the README comes from ``results/confirm/issue36``: its analysis, run again from the committed
+    cell files alone (as ``make run`` does), gives every test, verdict and Table 1 figure of the committed
+    ``confirmation.json`` and the same ``confirmation.md``. The protocol's commit is looked up in git, which a
+    shallow clone may not hold, so that one line is set aside."""
+    root = Path(__file__).resolve().parents[1]
+    committed = root / "results" / "confirm" / "issue36"
+    again = tmp_path / "issue36"
+    shutil.copytree(committed, again)
+    for name in ("confirmation.json", "confirmation.md", "figure2.png"):
+        (again / name).unlink()
+    assert main(["claims", str(root / "protocols" / "issue36.json"), "--out", str(again)]) == 0
+    before, after = (json.loads((d / "confirmation.json").read_text()) for d in (committed, again))
+    for key in ("tests", "table1", "verdicts", "cells", "decision_rule"):
+        assert after[key] == before[key], key
+    assert after["verdicts"] == {"confirmed": 30, "reversed": 6, "not confirmed": 64}
+
+    def body(d):
+        return [line for line in (d / "confirmation.md").read_text().splitlines() if not line.startswith("Protocol ")]
+    assert body(again) == body(committed)
+    assert (again / "figure2.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
