@@ -433,13 +433,13 @@ def table1_markdown(rows: list[dict[str, Any]]) -> list[str]:
 def figure2(cells: dict[str, dict[str, Any]], path: Path) -> None:
     """The paper's Figure 2 (left) for each cell: each agent's training collision % per block of 50 episodes (the
     paper's measure), the mean over training seeds with its 95% t band; a panel per cell."""
-    from advdrive.experiment.report import _colours, _pyplot
+    from advdrive.experiment.report import method_colours, pyplot
 
-    plt = _pyplot()
+    plt = pyplot()
     fig, axes = plt.subplots(1, len(cells), figsize=(4.2 * len(cells), 3.8), squeeze=False, sharey=True,
                              layout="constrained")
     for ax, (name, cell) in zip(axes[0], cells.items(), strict=True):
-        colours = _colours(list(cell["agents"]))
+        colours = method_colours(list(cell["agents"]))
         block = cell["curve_block"]
         for agent, entry in cell["agents"].items():
             curves = 100.0 * np.array([run["training_collision"] for run in entry["runs"]], dtype=float)

@@ -98,7 +98,8 @@ def summary_csv(summary: dict[str, Any]) -> str:
 
 
 # ---- figures -----------------------------------------------------------------------------------
-def _pyplot():
+def pyplot():
+    """matplotlib's pyplot on the Agg backend: figures are drawn to files, on machines without a display."""
     import matplotlib
 
     matplotlib.use("Agg")
@@ -107,7 +108,8 @@ def _pyplot():
     return plt
 
 
-def _colours(methods: list[str]) -> dict[str, str]:
+def method_colours(methods: list[str]) -> dict[str, str]:
+    """Each method's colour, from its place among all methods, so it is the same in every figure."""
     palette = ("tab:blue", "tab:green", "tab:red", "tab:purple", "tab:orange", "tab:brown", "tab:gray")
     return {m: palette[i % len(palette)] for i, m in enumerate(methods_allowed()) if m in methods}
 
@@ -115,10 +117,10 @@ def _colours(methods: list[str]) -> dict[str, str]:
 def robustness_figure(summary: dict[str, Any], path: Path) -> None:
     """Collision and success against p: a line per method (mean over seeds), a band for its 95% interval;
     where the rows hold learners at several decision intervals, a line style per interval."""
-    plt = _pyplot()
+    plt = pyplot()
     fig, axes = plt.subplots(1, 2, figsize=(12.5, 4), layout="constrained")
     lines = list(dict.fromkeys((r["method"], r.get("decision_interval")) for r in summary["rows"]))
-    colours = _colours([method for method, _ in lines])
+    colours = method_colours([method for method, _ in lines])
     intervals = sorted({i for _, i in lines if i is not None}, reverse=True)
     styles = dict(zip(intervals, ("o-", "s--", "^:", "v-."), strict=False))
     for method, interval in lines:
@@ -157,11 +159,11 @@ def curve_rows(specs: Sequence[JobSpec], results: Results) -> list[dict[str, Any
 
 def learning_figure(rows: list[dict[str, Any]], path: Path) -> None:
     """One panel per probability: each learner's collision rate per block, mean over seeds with a 95% band."""
-    plt = _pyplot()
+    plt = pyplot()
     probs = sorted({r["adversary_prob"] for r in rows})
     fig, axes = plt.subplots(1, len(probs), figsize=(4.5 * len(probs), 3.8), squeeze=False, sharey=True,
                              constrained_layout=True)
-    colours = _colours(list({r["method"] for r in rows}))
+    colours = method_colours(list({r["method"] for r in rows}))
     for ax, prob in zip(axes[0], probs, strict=True):
         for method in colours:
             mine = [r for r in rows if r["method"] == method and r["adversary_prob"] == prob]
