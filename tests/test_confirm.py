@@ -14,10 +14,10 @@ import pytest
 
 from advdrive.cli.main import main
 from advdrive.core.ledger import reads
+from advdrive.evaluate import crossed
 from advdrive.experiment.confirm import (
     ProtocolError,
     _interval,
-    _side,
     committed_protocol,
     confirm,
     family,
@@ -286,15 +286,15 @@ def test_table_1_of_each_cell_counts_the_outcomes_beside_the_paper_s_figures(stu
 def test_a_rate_with_every_outcome_alike_gets_the_exact_interval_not_a_zero_width_one():
     """No collision in 10 x 1,000 episodes: the bootstrap has nothing to resample, the exact bound is 0.037%
     (1 - 0.025 ** (1 / 10,000)), printed as such, not rounded to 0.0; all successes of a planner likewise."""
-    none = _side(np.zeros((10, 1000)))
+    none = crossed.rate(np.zeros((10, 1000)))
     assert (none["mean"], none["low"]) == (0.0, 0.0)
     assert none["high"] == pytest.approx(100 * (1 - 0.025 ** (1 / 10_000)), rel=1e-6)
     assert _interval(none) == "0.0 [0.0, 0.037]"
-    every = _side(np.ones(1000))
+    every = crossed.rate(np.ones(1000))
     assert every["high"] == 100.0 and every["low"] == pytest.approx(100 * 0.025 ** (1 / 1000), rel=1e-6)
     assert _interval(every) == "100.0 [99.6, 100.0]"
-    assert _interval(_side(np.ones((10, 1000)))) == "100.0 [99.963, 100.0]"
-    mixed = _side(np.eye(10, 1000))  # 10 collisions: the bootstrap's own interval
+    assert _interval(crossed.rate(np.ones((10, 1000)))) == "100.0 [99.963, 100.0]"
+    mixed = crossed.rate(np.eye(10, 1000))  # 10 collisions: the bootstrap's own interval
     assert mixed["mean"] == pytest.approx(0.1) and mixed["low"] < 0.1 < mixed["high"] < 0.3
 
 

@@ -294,3 +294,34 @@ def test_figure2_per_interval_draws_a_column_per_output_and_refuses_mixed_interv
     (coarse / "table1.json").write_text(json.dumps(table))
     code = main(["figures", "intervals", str(out), str(coarse), "--out", str(tmp_path / "mixed.png")])
     assert code != 0 and "decision intervals [2, 8]" in capsys.readouterr().err
+
+
+def _evaluation(outcomes: list[str], seeds: list[int]) -> dict:
+    return {"per_episode": {"seed": seeds, "outcome": outcomes, "mean_speed_kmh": [50.0 + (o == "success")
+                                                                                 for o in outcomes]}}
+
+
+def test_an_agent_s_table_1_interval_counts_its_training_seeds_and_its_episodes():
+    """Three seeds collide in 10%, 20% and 30% of the same 200 episodes: pooled as 600 independent episodes the
+    interval leaves out that spread; Table 1's is the two-way bootstrap's, whatever order each run drove them in.
+    One run, or runs on other episodes, keep the interval over episodes."""
+    import numpy as np
+
+    from advdrive.evaluate import crossed
+    from advdrive.evaluate.stats import Rate
+    from advdrive.experiment.tables import over_seeds_and_episodes
+
+    episodes = list(range(1000, 1200))
+    matrix = np.array([[i % 10 < k for i in range(200)] for k in (1, 2, 3)])
+    runs = [_evaluation(["collision" if c else "success" for c in row], episodes) for row in matrix]
+    runs[2] = {"per_episode": {k: v[::-1] for k, v in runs[2]["per_episode"].items()}}  # another order, same episodes
+    found = over_seeds_and_episodes(runs)
+    expected = crossed.rate(matrix)
+    assert (found["collision"]["low"], found["collision"]["high"]) == (expected["low"], expected["high"])
+    assert found["collision"]["mean"] == pytest.approx(20.0)
+    narrow = Rate.of(120, 600)  # what pooling the 600 episodes gives
+    assert found["collision"]["high"] - found["collision"]["low"] > 2 * 100 * (narrow.high - narrow.low)
+    assert found["timeout"]["low"] == 0.0 and 0.0 < found["timeout"]["high"] < 1.0  # none in 600: the exact bound
+    assert 40.0 < found["speed"]["low"] < found["speed"]["mean"] < found["speed"]["high"] < 60.0  # not clipped to 1
+    assert over_seeds_and_episodes(runs[:1]) is None
+    assert over_seeds_and_episodes([runs[0], _evaluation(["success"] * 200, list(range(200)))]) is None

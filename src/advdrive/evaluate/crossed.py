@@ -117,14 +117,16 @@ def pigeonhole(a: Any, b: Any, resamples: int = RESAMPLES, seed: int | np.random
 
 
 def compare(a: Any, b: Any, resamples: int = RESAMPLES, confidence: float = CONFIDENCE,
-            seed: int | np.random.Generator = BOOTSTRAP_SEED, scale: float = PERCENT) -> dict[str, Any]:
+            seed: int | np.random.Generator = BOOTSTRAP_SEED, scale: float = PERCENT,
+            rates: bool = True) -> dict[str, Any]:
     """``mean(a) - mean(b)`` (times ``scale``: in % for 0/1 outcomes) where both are seeds x episodes
     matrices over the same episodes (``b`` one row, or 1-D, for a planner): the pigeonhole bootstrap's
     standard error, the interval ``difference ± t * se`` and the two-sided p-value of the same t with the
     fewest seeds (of a side with more than one) minus 1 degrees of freedom, or episodes - 1 where no side
     has two seeds (see the module's docstring). Returns a dict: ``difference``, ``low``, ``high``, ``p``,
     ``se``, ``df``, ``se_analytic`` (:func:`difference_variance`'s), ``n`` (seeds per side), ``episodes``,
-    ``resamples``, ``counts`` (what the interval counts, in words), ``test``."""
+    ``resamples``, ``counts`` (what the interval counts, in words), ``test``. ``rates``: the outcomes are 0/1,
+    so the interval is kept within what a difference of rates can be (False for a mean speed, say)."""
     planner = np.ndim(b) == 1
     x, y = _pair(a, b)
     (sa, episodes), sb = x.shape, y.shape[0]
@@ -151,7 +153,7 @@ def compare(a: Any, b: Any, resamples: int = RESAMPLES, confidence: float = CONF
     else:  # no spread in any resample: the interval is the point
         low = high = difference
         p = 1.0 if difference == 0 else 1.0 / (resamples + 1)
-    lo, hi = -abs(scale), abs(scale)  # what a difference of rates can be
+    lo, hi = (-abs(scale), abs(scale)) if rates else (-math.inf, math.inf)  # what a difference of rates can be
     return {"difference": scale * difference, "low": float(np.clip(scale * low, lo, hi)),
             "high": float(np.clip(scale * high, lo, hi)), "p": p, "se": abs(scale) * se, "df": df,
             "se_analytic": abs(scale) * difference_variance(x, y)["se"], "n": [int(sa), int(sb)],
@@ -177,6 +179,27 @@ def compare_to_planner(a: Any, planner: Any, **kwargs: Any) -> dict[str, Any]:
 
 
 # ---- the analytic crossed random-effects variance (ANOVA estimators), the bootstrap's cross-check -------
+def rate(matrix: Any, scale: float = PERCENT, **kwargs: Any) -> dict[str, Any]:
+    """One method's mean (times ``scale``: in % for 0/1 outcomes; 1 for a speed) over a seeds x episodes matrix,
+    with its 95% interval counting both the training seeds and the episodes (a planner's row, or one seed's: the
+    episodes).
+    Where every outcome is 0 or every one is 1, no resample varies and the bootstrap's interval has no width; the
+    interval is then the exact (Clopper-Pearson) one of that many outcomes, as if each were independent: 0
+    collisions in 10 x 1,000 episodes gives [0, 0.037]. Returns ``mean``, ``low``, ``high``, ``seeds``,
+    ``episodes``."""
+    x = _matrix(matrix, "matrix")
+    binary = bool(np.all((x == 0) | (x == 1)))
+    found = compare(x, np.zeros(x.shape[1]), scale=scale, rates=binary, **kwargs)  # against 0: the mean's own
+    low, high = found["low"], found["high"]
+    if binary and np.all(x == x.flat[0]):
+        exact = st.binomtest(int(x.sum()), int(x.size)).proportion_ci(CONFIDENCE, method="exact")
+        low, high = scale * exact.low, scale * exact.high
+    elif binary:
+        low, high = max(low, 0.0), min(high, scale)
+    return {"mean": found["difference"], "low": low, "high": high, "seeds": int(x.shape[0]),
+            "episodes": int(x.shape[1])}
+
+
 def variance_components(y: Any) -> dict[str, Any]:
     """The two-way crossed random-effects model ``y[s, e] = mu + seed[s] + episode[e] + (seed x
     episode)[s, e]`` fitted to one seeds x episodes matrix by the ANOVA (expected mean squares) estimators:

@@ -109,6 +109,14 @@ def _bounded(value: float, lo: float, hi: float) -> float | None:
     return None if math.isnan(value) else float(np.clip(value, lo, hi))
 
 
+def format_rate_bound(x: float) -> str:
+    """A rate's bound in %, to 0.1, or finer where 0.1 would round a bound within 0.1 of 0 or 100 onto it: the
+    exact upper bound of 0 collisions in 10,000 episodes prints as 0.037, not as a zero-width 0.0."""
+    if 1e-9 < x < 0.1:  # (a bound 1e-17 off 0 or 100 is rounding, and prints as 0.0 or 100.0)
+        return f"{x:.2g}"
+    return f"{x:.3f}" if 99.9 < x < 100.0 - 1e-9 else f"{x:.1f}"
+
+
 def format_mean(d: dict[str, Any], digits: int = 1) -> str:
     """``"12.3 [10.1, 14.5]"`` (mean [95% t interval over seeds]), or the mean alone for one seed."""
     if d["n"] == 0:

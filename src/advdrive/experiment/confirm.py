@@ -33,7 +33,6 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
-from scipy import stats as st
 
 from advdrive.agents import parse_hp
 from advdrive.core.files import save_figure_atomic, write_text_atomic
@@ -274,21 +273,6 @@ def _training(cell: dict[str, Any], method: str, upto: int | None) -> list[float
             for run in cell["agents"][method]["runs"]]
 
 
-def _side(matrix: np.ndarray) -> dict[str, Any]:
-    """One method's rate in % with its crossed-bootstrap 95% interval (seeds and episodes; a planner's: episodes).
-    Where every outcome is alike (no collision at all, say) no resample varies and the bootstrap's interval has no
-    width; the interval is then the exact (Clopper-Pearson) one of that many outcomes, as if each were independent:
-    0 collisions in 10 x 1,000 episodes gives [0, 0.037]."""
-    planner = matrix.ndim == 1
-    rate = crossed.compare(matrix, np.zeros(matrix.shape[-1]))  # against a constant 0: the rate's own interval
-    low, high = max(rate["low"], 0.0), min(rate["high"], 100.0)
-    if np.all(matrix == matrix.flat[0]):
-        exact = st.binomtest(int(matrix.sum()), int(matrix.size)).proportion_ci(stats.CONFIDENCE, method="exact")
-        low, high = 100.0 * exact.low, 100.0 * exact.high
-    return {"mean": rate["difference"], "low": low, "high": high,
-            "seeds": 1 if planner else int(matrix.shape[0]), "episodes": int(matrix.shape[-1])}
-
-
 def run_test(test: Test, cell: dict[str, Any]) -> dict[str, Any]:
     """One test on its cell's file: the two sides, the difference with its 95% interval and the raw p-value."""
     if test.claim == 1:
@@ -301,7 +285,7 @@ def run_test(test: Test, cell: dict[str, Any]) -> dict[str, Any]:
     else:
         a, b = _matrix(cell, test.ours, test.outcome), _matrix(cell, test.other, test.outcome)
         found = crossed.compare_agents(a, b) if b.ndim == 2 else crossed.compare_to_planner(a, b)
-        sides = [_side(a), _side(b)]
+        sides = [crossed.rate(a), crossed.rate(b)]
         detail = {k: found[k] for k in ("se", "df", "se_analytic", "n", "episodes", "resamples", "counts")}
     return {**test.to_dict(), "ours": sides[0], "other": sides[1], "difference": found["difference"],
             "interval": [found["low"], found["high"]], "test_name": found["test"], "p": found["p"], **detail}
@@ -344,32 +328,26 @@ def decision_ms(cell: dict[str, Any]) -> int:
 
 def table1(cells: dict[str, dict[str, Any]]) -> list[dict[str, Any]]:
     """The paper's Table 1 for each cell: every method's collision and success % on the confirmation episodes
-    with its two-way 95% interval (:func:`_side`), and beside it the paper's figure where the cell is at the paper's
-    adversary rate (0.01; the paper reports no other). Descriptive: the tests are the family's."""
+    with its two-way 95% interval (``crossed.rate``), and beside it the paper's figure where the cell is at the
+    paper's adversary rate (0.01; the paper reports no other). Descriptive: the tests are the family's."""
     rows = []
     for name, cell in cells.items():
         paper_rate = cell["adversary_rate"] == 0.01
         for method in [*cell["agents"], *cell["planners"]]:
             paper = PAPER_TABLE1.get(method) if paper_rate else None
             rows.append({"cell": name, "adversary_rate": cell["adversary_rate"], "decision_ms": decision_ms(cell),
-                         "method": method, **{o: _side(_matrix(cell, method, o)) for o in ("collision", "success")},
+                         "method": method,
+                         **{o: crossed.rate(_matrix(cell, method, o)) for o in ("collision", "success")},
                          "paper": None if paper is None else {"collision": paper[0], "success": paper[1]}})
     return rows
 
 
 # ---- the report -------------------------------------------------------------------------------------
-def _pct(x: float) -> str:
-    """A rate in %, to 0.1, or finer where 0.1 would round a bound within 0.1 of 0 or 100 onto it."""
-    if 0.0 < x < 0.1:
-        return f"{x:.2g}"
-    return f"{x:.3f}" if 99.9 < x < 100.0 else f"{x:.1f}"
-
-
 def _interval(d: dict[str, Any]) -> str:
     low, high = d.get("low"), d.get("high")
     if low is None or high is None or not (np.isfinite(low) and np.isfinite(high)):
         return f"{d['mean']:.1f}"
-    return f"{d['mean']:.1f} [{_pct(low)}, {_pct(high)}]"
+    return f"{d['mean']:.1f} [{stats.format_rate_bound(low)}, {stats.format_rate_bound(high)}]"
 
 
 def _p(p: float | None) -> str:

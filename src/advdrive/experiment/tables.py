@@ -18,8 +18,9 @@ from advdrive.agents import AGENTS
 from advdrive.agents.policies import methods
 from advdrive.core import seeds
 from advdrive.core.files import read_bytes_or_gz, save_figure_atomic
+from advdrive.evaluate import crossed
 from advdrive.evaluate.evaluation import EvaluationResult
-from advdrive.evaluate.stats import format_mean, pooled
+from advdrive.evaluate.stats import OUTCOMES, format_mean, format_rate_bound, pooled
 from advdrive.planners import PLANNERS
 
 # Table 1 of the paper: collision %, success %, average speed (km/h)
@@ -63,8 +64,34 @@ def human_row(path: str | Path | None) -> dict[str, Any] | None:
     return human_index_row(path)
 
 
+def over_seeds_and_episodes(evaluations: list[dict[str, Any]]) -> dict[str, Any] | None:
+    """Each figure of a method with several training seeds on the same test episodes, with its 95% interval over
+    both (the two-way bootstrap, :func:`advdrive.evaluate.crossed.rate`): the seeds and the episodes are both
+    samples, and pooling a method's 10 x 1,000 episodes as 10,000 independent ones leaves out the seeds' spread.
+    None for one run, or runs on different episodes: the pooled interval over episodes is then the right one."""
+    if len(evaluations) < 2:
+        return None
+    order = [np.argsort(e["per_episode"]["seed"], kind="stable") for e in evaluations]
+    episodes = [np.asarray(e["per_episode"]["seed"])[o] for e, o in zip(evaluations, order, strict=True)]
+    if any(len(x) != len(episodes[0]) or np.any(x != episodes[0]) for x in episodes):
+        return None
+    outcomes = np.array([np.asarray(e["per_episode"]["outcome"])[o] for e, o in zip(evaluations, order, strict=True)])
+    speeds = np.array([np.asarray(e["per_episode"]["mean_speed_kmh"], dtype=float)[o]
+                       for e, o in zip(evaluations, order, strict=True)])
+    found = {name: crossed.rate(outcomes == name) for name in OUTCOMES}
+    found["speed"] = crossed.rate(speeds, scale=1.0)
+    return {k: {"mean": v["mean"], "low": v["low"], "high": v["high"]} for k, v in found.items()}
+
+
 def table1(evals: dict[str, list[EvaluationResult]], human: dict[str, Any] | None, budget: Budget) -> dict[str, Any]:
-    rows = {m: pooled([r.to_dict() for r in evals[m]]) for m in methods() if m in evals}
+    rows = {}
+    for m in (m for m in methods() if m in evals):
+        dicts = [r.to_dict() for r in evals[m]]
+        rows[m] = pooled(dicts)
+        two_way = over_seeds_and_episodes(dicts)
+        rows[m]["interval"] = "over episodes" if two_way is None else "over training seeds and episodes"
+        for key, found in (two_way or {}).items():  # the figure stays pooled's (the same, as it was computed)
+            rows[m][key].update(low=found["low"], high=found["high"])
     if human is not None:
         rows["human"] = human
     return {"budget": budget.name, "train_episodes": budget.train_episodes, "test_episodes": budget.test_episodes,
@@ -73,8 +100,8 @@ def table1(evals: dict[str, list[EvaluationResult]], human: dict[str, Any] | Non
 
 
 def table1_markdown(table: dict[str, Any]) -> str:
-    def cell(x: dict) -> str:
-        return f"{x['rate']:.1f} [{x['low']:.1f}, {x['high']:.1f}]"
+    def cell(x: dict) -> str:  # a rate's bounds finely enough not to round onto 0 or 100 (the speed's are far)
+        return f"{x['rate']:.1f} [{format_rate_bound(x['low'])}, {format_rate_bound(x['high'])}]"
 
     reads = table.get("test_reads", {})
     read_note = (f" The test split of each run has been read {min(reads.values())}-{max(reads.values())} time(s), "
@@ -82,7 +109,8 @@ def table1_markdown(table: dict[str, Any]) -> str:
     lines = [f"Table 1 ({table['budget']} budget: {table.get('seeds', 1)} training seed(s) per agent, "
              f"{table['train_episodes']:,} training episodes each, the same {table['test_episodes']:,} test episodes "
              f"for every method and seed (episode i from env seed {table['test_seed']:,} + i)). "
-             f"Ours: value [95% interval] over all test episodes of all seeds; paper in parentheses.{read_note}", "",
+             "Ours: value [95% interval: over training seeds and test episodes (two-way bootstrap) for an agent with "
+             f"several seeds, over test episodes for a planner or one run]; paper in parentheses.{read_note}", "",
              "| method | collision % | success % | avg. speed km/h | safety breaking % | timeout % "
              "| test episodes | chosen actions |",
              "|---|---|---|---|---|---|---:|---|"]
