@@ -325,3 +325,20 @@ def test_an_agent_s_table_1_interval_counts_its_training_seeds_and_its_episodes(
     assert 40.0 < found["speed"]["low"] < found["speed"]["mean"] < found["speed"]["high"] < 60.0  # not clipped to 1
     assert over_seeds_and_episodes(runs[:1]) is None
     assert over_seeds_and_episodes([runs[0], _evaluation(["success"] * 200, list(range(200)))]) is None
+
+
+@pytest.mark.parametrize("folder", ["results/headline/interval8-p0.01", "results/headline/interval1-trust-p0"])
+def test_the_committed_table_1_is_what_this_code_writes_from_its_evaluations(folder, tmp_path):
+    """``scripts/table1_again.py`` on a copy of a committed reproduce folder writes its table1.md, .csv and .json
+    byte for byte: the committed tables are this code's, from the committed episodes."""
+    import runpy
+    import shutil
+    from pathlib import Path
+
+    root = Path(__file__).resolve().parent.parent
+    copy = tmp_path / "folder"
+    shutil.copytree(root / folder, copy)
+    script = runpy.run_path(str(root / "scripts" / "table1_again.py"))
+    assert script["main"]([str(copy)]) == 0
+    for name in ("table1.md", "table1.csv", "table1.json"):
+        assert (copy / name).read_bytes() == (root / folder / name).read_bytes(), name
