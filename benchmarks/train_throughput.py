@@ -4,7 +4,11 @@ one core) and the unstacked trainer this project had before (read from git), mea
 in one run; the update's arithmetic rate against one core's matrix-product rate, with where the time
 of a vector step goes; and the time of one greedy decision of each agent.
 
-    .venv/bin/python benchmarks/train_throughput.py [--quick]
+    .venv/bin/python benchmarks/train_throughput.py [--quick] [--turns-only]
+
+The K = 8 ratio is also timed in turns with SB3, a chunk of each per round (``--turns-only``: that alone, about
+a minute), since this VM's speed moves by tens of % within minutes and one after the other the drift falls on
+the ratio.
 
 Every learner starts updating after ``learning_starts`` (1,000) env steps; the figures are rates over
 the steps after that, so they include acting, env steps, replay sampling and updates.
@@ -36,6 +40,7 @@ from advdrive.agents.trainer import total_env_steps
 from advdrive.agents.update import dqn_update
 
 RESULTS = Path(__file__).parent / "results" / "train_throughput.json"
+TURNS = RESULTS.with_name("train_throughput-turns.json")  # --turns-only
 LEGACY_COMMIT = "c2f5407"  # the last commit with the one-network trainer
 STACKS = (1, 2, 4, 8, 16)
 
@@ -85,7 +90,8 @@ def legacy(cfg: DQNConfig, vector_steps: int, tmp: Path) -> dict[str, float] | N
     return {"steps_s": (trainer.env_steps - s0) / dt, "updates_s": (trainer.updates - u0) / dt}
 
 
-def sb3(cfg: DQNConfig, steps: int) -> float:
+def sb3_model(cfg: DQNConfig):
+    """SB3's DQN with the same hyperparameters on the flat env (one env), past its learning starts."""
     from stable_baselines3 import DQN
 
     env = gym.make(advdrive.FLAT_ENV_ID, config=cfg.scenario, vehicle_list=False)
@@ -97,9 +103,37 @@ def sb3(cfg: DQNConfig, steps: int) -> float:
                 policy_kwargs={"net_arch": list(cfg.hidden_sizes), "activation_fn": torch.nn.Tanh}, seed=0,
                 device="cpu")
     model.learn(total_timesteps=cfg.learning_starts)  # warm-up, no updates yet
+    return model
+
+
+def sb3(cfg: DQNConfig, steps: int) -> float:
+    model = sb3_model(cfg)
     t0 = time.perf_counter()
     model.learn(total_timesteps=steps, reset_num_timesteps=False)
     return steps / (time.perf_counter() - t0)
+
+
+def in_turns(cfg: DQNConfig, k: int, rounds: int, sb3_chunk: int, vector_chunk: int, tmp: Path) -> dict[str, float]:
+    """SB3 and k stacked learners timed in turns, a chunk of each per round, so that the VM's drift (its speed
+    moves by tens of % within minutes here) falls on both alike: each round's ratio of the two rates, and the
+    median over the rounds beside its range."""
+    model = sb3_model(cfg)
+    trainer = Trainer([dataclasses.replace(cfg, seed=s) for s in range(k)],
+                      [tmp / f"turns-{cfg.train_frequency}-{k}-{s}" for s in range(k)], progress=False)
+    while trainer.vector_steps * cfg.num_envs < cfg.learning_starts:
+        trainer.step()
+    peer, mine = [], []
+    for _ in range(rounds):
+        t0 = time.perf_counter()
+        model.learn(total_timesteps=sb3_chunk, reset_num_timesteps=False)
+        peer.append(sb3_chunk / (time.perf_counter() - t0))
+        s0, t0 = total_env_steps(trainer.learners), time.perf_counter()
+        for _ in range(vector_chunk):
+            trainer.step()
+        mine.append((total_env_steps(trainer.learners) - s0) / (time.perf_counter() - t0))
+    ratios = [m / p for m, p in zip(mine, peer, strict=True)]
+    return {"rounds": rounds, "sb3_steps_s": statistics.median(peer), "steps_s": statistics.median(mine),
+            "ratio": statistics.median(ratios), "ratio_min": min(ratios), "ratio_max": max(ratios)}
 
 
 def update_flops(cfg: DQNConfig) -> float:
@@ -172,6 +206,7 @@ def decision_latency_us(agent: str, n: int = 300) -> tuple[float, float]:
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__)
     parser.add_argument("--quick", action="store_true", help="a third of the timed steps")
+    parser.add_argument("--turns-only", action="store_true", help="only the K = 8 ratio timed in turns with SB3")
     args = parser.parse_args()
     scale = 3 if args.quick else 1
     torch.set_num_threads(1)
@@ -183,6 +218,19 @@ def main() -> None:
     results: dict = {"rows": [], "legacy_commit": LEGACY_COMMIT}
     with tempfile.TemporaryDirectory() as scratch:
         tmp = Path(scratch)
+        results["in_turns"] = {}
+        print("\nK = 8 stacked against SB3, in turns (8 rounds of a chunk each; the median round's ratio [range])")
+        for freq, sb3_chunk, vector_chunk in ((4, 1000 // scale, 60 // scale), (1, 400 // scale, 20 // scale)):
+            turns = in_turns(DQNConfig(train_frequency=freq), 8, 8, sb3_chunk, vector_chunk, tmp)
+            results["in_turns"][freq] = turns
+            print(f"  train_frequency {freq}: SB3 {turns['sb3_steps_s']:7,.0f} env steps/s, stacked "
+                  f"{turns['steps_s']:7,.0f}: {turns['ratio']:.1f}x SB3 [{turns['ratio_min']:.1f}, "
+                  f"{turns['ratio_max']:.1f}]")
+        if args.turns_only:
+            TURNS.parent.mkdir(parents=True, exist_ok=True)
+            TURNS.write_text(json.dumps(results, indent=2))
+            print(f"\nwrote {TURNS}")
+            return
         for freq, vector_steps, sb3_steps in ((4, 480 // scale, 4000 // scale), (1, 160 // scale, 1500 // scale)):
             cfg = DQNConfig(train_frequency=freq)
             peer = sb3(cfg, sb3_steps)
