@@ -178,7 +178,6 @@ def compare_to_planner(a: Any, planner: Any, **kwargs: Any) -> dict[str, Any]:
     return compare(a, planner, **kwargs)
 
 
-# ---- the analytic crossed random-effects variance (ANOVA estimators), the bootstrap's cross-check -------
 def rate(matrix: Any, scale: float = PERCENT, **kwargs: Any) -> dict[str, Any]:
     """One method's mean (times ``scale``: in % for 0/1 outcomes; 1 for a speed) over a seeds x episodes matrix,
     with its 95% interval counting both the training seeds and the episodes (a planner's row, or one seed's: the
@@ -200,6 +199,7 @@ def rate(matrix: Any, scale: float = PERCENT, **kwargs: Any) -> dict[str, Any]:
             "episodes": int(x.shape[1])}
 
 
+# ---- the analytic crossed random-effects variance (ANOVA estimators), the bootstrap's cross-check -------
 def variance_components(y: Any) -> dict[str, Any]:
     """The two-way crossed random-effects model ``y[s, e] = mu + seed[s] + episode[e] + (seed x
     episode)[s, e]`` fitted to one seeds x episodes matrix by the ANOVA (expected mean squares) estimators:
