@@ -45,12 +45,18 @@ LEGACY_COMMIT = "c2f5407"  # the last commit with the one-network trainer
 STACKS = (1, 2, 4, 8, 16)
 
 
-def ours(cfg: DQNConfig, k: int, vector_steps: int, tmp: Path) -> dict[str, float]:
-    """Aggregate env steps/s and updates/s (per learner) of k stacked learners after learning starts."""
+def warm_trainer(cfg: DQNConfig, k: int, tmp: Path, tag: str) -> Trainer:
+    """k stacked learners (seeds 0 .. k-1) stepped past their learning starts, so that every step updates."""
     trainer = Trainer([dataclasses.replace(cfg, seed=s) for s in range(k)],
-                      [tmp / f"{cfg.agent}-{cfg.train_frequency}-{k}-{s}" for s in range(k)], progress=False)
+                      [tmp / f"{tag}-{cfg.agent}-{cfg.train_frequency}-{k}-{s}" for s in range(k)], progress=False)
     while trainer.vector_steps * cfg.num_envs < cfg.learning_starts:
         trainer.step()
+    return trainer
+
+
+def ours(cfg: DQNConfig, k: int, vector_steps: int, tmp: Path) -> dict[str, float]:
+    """Aggregate env steps/s and updates/s (per learner) of k stacked learners after learning starts."""
+    trainer = warm_trainer(cfg, k, tmp, "stack")
     s0, u0, t0 = total_env_steps(trainer.learners), trainer.updates, time.perf_counter()
     for _ in range(vector_steps):
         trainer.step()
@@ -117,11 +123,7 @@ def in_turns(cfg: DQNConfig, k: int, rounds: int, sb3_chunk: int, vector_chunk: 
     """SB3 and k stacked learners timed in turns, a chunk of each per round, so that the VM's drift (its speed
     moves by tens of % within minutes here) falls on both alike: each round's ratio of the two rates, and the
     median over the rounds beside its range."""
-    model = sb3_model(cfg)
-    trainer = Trainer([dataclasses.replace(cfg, seed=s) for s in range(k)],
-                      [tmp / f"turns-{cfg.train_frequency}-{k}-{s}" for s in range(k)], progress=False)
-    while trainer.vector_steps * cfg.num_envs < cfg.learning_starts:
-        trainer.step()
+    model, trainer = sb3_model(cfg), warm_trainer(cfg, k, tmp, "turns")
     peer, mine = [], []
     for _ in range(rounds):
         t0 = time.perf_counter()

@@ -71,13 +71,15 @@ def over_seeds_and_episodes(evaluations: list[dict[str, Any]]) -> dict[str, Any]
     None for one run, or runs on different episodes: the pooled interval over episodes is then the right one."""
     if len(evaluations) < 2:
         return None
-    order = [np.argsort(e["per_episode"]["seed"], kind="stable") for e in evaluations]
-    episodes = [np.asarray(e["per_episode"]["seed"])[o] for e, o in zip(evaluations, order, strict=True)]
-    if any(len(x) != len(episodes[0]) or np.any(x != episodes[0]) for x in episodes):
+    runs = []  # each run's episodes in env-seed order, whatever order it drove them in
+    for e in evaluations:
+        per = e["per_episode"]
+        order = np.argsort(per["seed"], kind="stable")
+        runs.append({k: np.asarray(per[k])[order] for k in ("seed", "outcome", "mean_speed_kmh")})
+    if any(len(r["seed"]) != len(runs[0]["seed"]) or np.any(r["seed"] != runs[0]["seed"]) for r in runs):
         return None
-    outcomes = np.array([np.asarray(e["per_episode"]["outcome"])[o] for e, o in zip(evaluations, order, strict=True)])
-    speeds = np.array([np.asarray(e["per_episode"]["mean_speed_kmh"], dtype=float)[o]
-                       for e, o in zip(evaluations, order, strict=True)])
+    outcomes = np.array([r["outcome"] for r in runs])
+    speeds = np.array([r["mean_speed_kmh"] for r in runs], dtype=float)
     found = {name: crossed.rate(outcomes == name) for name in OUTCOMES}
     found["speed"] = crossed.rate(speeds, scale=1.0)
     return {k: {"mean": v["mean"], "low": v["low"], "high": v["high"]} for k, v in found.items()}
